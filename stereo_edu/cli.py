@@ -240,9 +240,8 @@ def cmd_download(args) -> int:
 
 
 _TRAIN_FLAGS = ("steps", "batch", "crop", "features", "proposals", "max_disp", "aggregation",
-                "guidance_width", "cost", "background", "optimizer", "lr", "schedule", "seed", "bf16",
-                "checkpoint_every",
-                "val_every", "val_pairs", "val_motorcycle", "real")
+                "guidance_width", "cost", "fusion", "background", "optimizer", "lr", "schedule", "seed",
+                "bf16", "checkpoint_every", "val_every", "val_pairs", "val_motorcycle", "real")
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -367,6 +366,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--max-disp", type=int, help="default 64 (the paper: 192)")
     t.add_argument("--aggregation", help="two-stream, no-guidance, no-proposals, none, box, guided")
     t.add_argument("--guidance-width", type=int)
+    t.add_argument("--fusion", choices=("max", "sum"),
+                   help="two-stream fusion: max (default, Eq. 6 as written) or sum (guidance-weighted)")
     t.add_argument("--cost", help="learned (default: the paper's network), or census / ad: the aggregation "
                                   "alone on a classical cost volume")
     t.add_argument("--background", type=float, help="synthetic background disparities up to this fraction "

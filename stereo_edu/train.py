@@ -74,7 +74,7 @@ class TrainConfig:
         on tiny crops (a batch of one 64x128 crop leaves too few values per channel deep in the 3D net).
     crop : (int, int)
         Height and width of the training pairs; each at least 32 and a multiple of 2.
-    features, proposals, max_disp, aggregation, guidance_width, cost, census_radius :
+    features, proposals, max_disp, aggregation, guidance_width, cost, census_radius, fusion :
         The :class:`~stereo_edu.nn.model.ModelConfig` of the network; ``cost="census"`` (or
         ``"ad"``) trains the aggregation alone on a classical cost volume.
     background : float
@@ -114,6 +114,7 @@ class TrainConfig:
     guidance_width: int = 16
     cost: str = "learned"
     census_radius: int = 3
+    fusion: str = "max"
     background: float = 0.9
     optimizer: str = "rmsprop"
     lr: float = 1e-4
@@ -154,7 +155,7 @@ class TrainConfig:
     def model_config(self) -> ModelConfig:
         return ModelConfig(features=self.features, proposals=self.proposals, max_disp=self.max_disp,
                            aggregation=self.aggregation, guidance_width=self.guidance_width,
-                           cost=self.cost, census_radius=self.census_radius)
+                           cost=self.cost, census_radius=self.census_radius, fusion=self.fusion)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

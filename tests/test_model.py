@@ -69,9 +69,10 @@ def test_the_issue_check_float64(rng):
     assert disp.std() > 0.1                                          # not a flat map: the test has teeth
 
 
-@pytest.mark.parametrize("aggregation", AGGREGATIONS)
-def test_numpy_equals_torch_every_aggregation_odd_size(rng, aggregation):
-    cfg = ModelConfig(**TINY, aggregation=aggregation)
+@pytest.mark.parametrize("aggregation, fusion", [(a, "max") for a in AGGREGATIONS]
+                         + [("two-stream", "sum"), ("no-guidance", "sum")])
+def test_numpy_equals_torch_every_aggregation_odd_size(rng, aggregation, fusion):
+    cfg = ModelConfig(**TINY, aggregation=aggregation, fusion=fusion)
     net = _net(rng, cfg)
     left, right = _pair(rng, 17, 27)
     with torch.no_grad():
@@ -155,6 +156,17 @@ def test_one_training_step_every_aggregation(rng, aggregation):
         assert changed
 
 
+def test_sum_fusion_starts_as_the_network_without_aggregation(rng):
+    """fusion="sum" starts the proposals as copies of C0, and weights summing to 1 leave them C0."""
+    torch.manual_seed(0)
+    streams = StereoNet(ModelConfig(**TINY, fusion="sum")).eval()
+    plain = StereoNet(ModelConfig(**TINY, aggregation="none")).eval()
+    plain.load_state_dict({k: v for k, v in streams.state_dict().items() if not k.startswith("aggregation.")})
+    left, right = torch.rand(2, 1, 3, 12, 20)
+    with torch.no_grad():
+        torch.testing.assert_close(streams(left, right), plain(left, right))
+
+
 def test_gradcheck_through_the_whole_network(rng):
     net = _net(rng, ModelConfig(features=2, proposals=2, max_disp=4))
     left = torch.from_numpy(rng.random((1, 3, 6, 7))).requires_grad_()
@@ -197,7 +209,7 @@ def test_config_round_trip_and_defaults():
     assert ModelConfig().to_dict() == {"features": 32, "proposals": 8, "max_disp": 192,
                                        "aggregation": "two-stream", "guidance_width": 16, "box_radius": 2,
                                        "guided_radius": 4, "guided_eps": 1e-2, "cost": "learned",
-                                       "census_radius": 3}
+                                       "census_radius": 3, "fusion": "max"}
 
 
 @pytest.mark.parametrize("field, value, match", [
@@ -217,6 +229,7 @@ def test_config_round_trip_and_defaults():
                            "'box', 'guided', got 'sgm'"),
     ("cost", "zncc", "cost must be one of 'learned', 'ad', 'census', got 'zncc'"),
     ("census_radius", 0, "census_radius must be a positive integer"),
+    ("fusion", "mean", "fusion must be one of 'max', 'sum', got 'mean'"),
 ])
 def test_config_rejects_bad_fields(field, value, match):
     with pytest.raises(ValueError, match=match):

@@ -60,6 +60,7 @@ def tiny_run(tmp_path_factory):
     ({"batch": 0}, "batch must be a positive integer"), ({"steps": 1.5}, "steps"),
     ({"checkpoint_every": -1}, "checkpoint_every must be an integer >= 0"),
     ({"background": 1.0}, "background must be a number > 0 and <= 0.95"), ({"cost": "zncc"}, "cost must be"),
+    ({"fusion": "mean"}, "fusion must be one of 'max', 'sum', got 'mean'"),
 ])
 def test_config_rejects_bad_values(change, match):
     with pytest.raises(ValueError, match=match):
@@ -208,13 +209,14 @@ def test_missing_cuda_is_named():
     assert not Path("unused-never-created").exists()
 
 
-@pytest.mark.parametrize("aggregation, cost", [("no-guidance", "learned"), ("no-proposals", "learned"),
-                                               ("box", "learned"), ("two-stream", "census")])
-def test_every_aggregation_trains(aggregation, cost, tmp_path):
-    cfg = dataclasses.replace(TINY, steps=1, aggregation=aggregation, cost=cost, val_every=0)
+@pytest.mark.parametrize("aggregation, cost, fusion", [
+    ("no-guidance", "learned", "max"), ("no-proposals", "learned", "max"), ("box", "learned", "max"),
+    ("two-stream", "census", "max"), ("two-stream", "learned", "sum")])
+def test_every_aggregation_trains(aggregation, cost, fusion, tmp_path):
+    cfg = dataclasses.replace(TINY, steps=1, aggregation=aggregation, cost=cost, fusion=fusion, val_every=0)
     assert train(cfg, tmp_path / "run", progress=False)["step"] == 1
     model, _ = load_checkpoint(tmp_path / "run" / MODEL)
-    assert model.config.cost == cost and model.config.aggregation == aggregation
+    assert (model.config.cost, model.config.aggregation, model.config.fusion) == (cost, aggregation, fusion)
 
 
 def test_bf16_training_runs_and_validates_on_motorcycle(tmp_path):
@@ -295,6 +297,8 @@ def test_cli_train_and_its_errors(tmp_path, capsys):
     assert "already holds a training run" in capsys.readouterr().err
     assert main(["train", "--out", str(tmp_path / "run"), "--resume", "--lr", "0.1"]) == 2
     assert "leave out --lr" in capsys.readouterr().err
+    assert main(["train", "--out", str(tmp_path / "x"), "--fusion", "mean"]) == 2
+    assert "invalid choice: 'mean'" in capsys.readouterr().err
     assert main(["train", "--out", str(tmp_path / "x"), "--crop", "64by128"]) == 2
     assert "HEIGHTxWIDTH" in capsys.readouterr().err
     assert main(["train", "--out", str(tmp_path / "x"), "--crop", "64x40", "--max-disp", "64"]) == 2

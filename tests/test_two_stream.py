@@ -91,13 +91,33 @@ def test_fuse_is_the_max_of_the_weighted_proposals(rng):
     np.testing.assert_allclose(got32, want, **LOOSE)
 
 
+def test_fuse_sum_is_the_guidance_weighted_sum(rng):
+    P, G = rng.standard_normal((4, D, H, W)), rng.random((4, H, W))
+    want = sum(P[g] * G[g] for g in range(4))
+    np.testing.assert_allclose(ts.fuse(P, G, "sum"), want, rtol=1e-13)
+    got = nts.fuse(torch.from_numpy(P)[None], torch.from_numpy(G)[None], "sum")[0].numpy()
+    np.testing.assert_allclose(got, want, rtol=1e-13)
+
+
+def test_fuse_sum_of_copies_is_the_copy_whatever_the_guidance(rng):
+    """Weights that sum to 1 over G leave G identical proposals as they are: the start of fusion="sum"."""
+    cost, image = _inputs(rng)
+    net = _randomise(nts.TwoStream(3, 4, fusion="sum")).double()
+    net.proposal.reset_identity()
+    torch.testing.assert_close(net(_t_cost(cost), _t_image(image)), _t_cost(cost))
+    max_net = _randomise(nts.TwoStream(3, 4)).double()
+    max_net.proposal.reset_identity()                    # the max of the same copies scales them
+    assert not torch.allclose(max_net(_t_cost(cost), _t_image(image)), _t_cost(cost))
+
+
+@pytest.mark.parametrize("fusion", ts.FUSIONS)
 @pytest.mark.parametrize("mode", ts.MODES)
 @pytest.mark.parametrize("dtype, tol", [(torch.float64, TIGHT), (torch.float32, LOOSE)])
-def test_two_stream_matches_numpy_in_every_mode(rng, mode, dtype, tol):
-    net = _randomise(nts.TwoStream(3, 4, mode=mode)).to(dtype)
+def test_two_stream_matches_numpy_in_every_mode(rng, mode, fusion, dtype, tol):
+    net = _randomise(nts.TwoStream(3, 4, mode=mode, fusion=fusion)).to(dtype)
     cost, image = _inputs(rng, np.float64 if dtype == torch.float64 else np.float32)
     got = net(_t_cost(cost), _t_image(image))[0].detach().numpy()
-    want = ts.two_stream(_params(net), cost, image, mode=mode)
+    want = ts.two_stream(_params(net), cost, image, mode=mode, fusion=fusion)
     assert want.shape == (D, H, W) and want.dtype == cost.dtype
     np.testing.assert_allclose(got, want, **tol)
 
@@ -128,11 +148,16 @@ def test_modes_and_streams(rng):
     assert P is None and not hasattr(no_p, "proposal")
     want = torch.where(c >= 0, c * Gw.amax(dim=1), c * Gw.amin(dim=1))
     torch.testing.assert_close(out, want)
+    out, P, _ = nts.TwoStream(3, 4, mode="no-guidance", fusion="sum").double()(c, i, return_streams=True)
+    torch.testing.assert_close(out, P.mean(dim=1))
+    out, _, _ = nts.TwoStream(3, 4, mode="no-proposals", fusion="sum").double()(c, i, return_streams=True)
+    torch.testing.assert_close(out, c)                   # weights summing to 1 over copies of C0
 
 
+@pytest.mark.parametrize("fusion", ts.FUSIONS)
 @pytest.mark.parametrize("mode", ts.MODES)
-def test_every_mode_runs_forward_and_backward_batched(rng, mode):
-    net = nts.TwoStream(4, 4, mode=mode)
+def test_every_mode_runs_forward_and_backward_batched(rng, mode, fusion):
+    net = nts.TwoStream(4, 4, mode=mode, fusion=fusion)
     cost = torch.randn(2, 5, 7, 9, requires_grad=True)
     image = torch.rand(2, 3, 7, 9)
     out = net(cost, image)
@@ -174,6 +199,13 @@ def test_gradcheck_fuse_away_from_ties():
     assert torch.autograd.gradcheck(nts.fuse, (P, Gw))
 
 
+def test_gradcheck_two_stream_sum():
+    net = _randomise(nts.TwoStream(3, 3, fusion="sum")).double()
+    cost = torch.rand(1, 4, 5, 6, dtype=torch.float64, requires_grad=True)
+    image = torch.rand(1, 3, 5, 6, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(net, (cost, image))
+
+
 def test_gradcheck_two_stream_away_from_ties():
     net = _randomise(nts.TwoStream(3, 3)).double()
     with torch.no_grad():   # proposal g: 10 g + 1 + a small filter: distinct maxima
@@ -201,6 +233,8 @@ def test_constructor_errors():
     with pytest.raises(ValueError, match=r"mode must be one of 'two-stream', 'no-guidance', "
                                          r"'no-proposals', got 'both'"):
         nts.TwoStream(mode="both")
+    with pytest.raises(ValueError, match="fusion must be one of 'max', 'sum', got 'mean'"):
+        nts.TwoStream(fusion="mean")
 
 
 def test_forward_errors():

@@ -111,10 +111,12 @@ class StereoNet(nn.Module):
         else:
             self.features = self.cost_net = None
             self.log_scale = nn.Parameter(torch.tensor(math.log(INITIAL_COST_SCALE)))
-        self.aggregation = (TwoStream(config.proposals, config.guidance_width, config.aggregation)
+        self.aggregation = (TwoStream(config.proposals, config.guidance_width, config.aggregation,
+                                      config.fusion)
                             if config.aggregation in TWO_STREAM_MODES else None)
-        if config.cost != "learned" and self.aggregation is not None and config.aggregation != "no-proposals":
-            self.aggregation.proposal.reset_identity()       # start from the classical cost itself
+        if ((config.cost != "learned" or config.fusion == "sum") and self.aggregation is not None
+                and config.aggregation != "no-proposals"):
+            self.aggregation.proposal.reset_identity()       # start from the cost C0 itself
 
     def extra_repr(self) -> str:
         return f"config={self.config}"

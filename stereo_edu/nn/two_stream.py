@@ -3,7 +3,8 @@
 A proposal stream turns the matching cost ``C0 (B, D, H, W)`` into G
 aggregation proposals ``(B, G, D, H, W)``; a guidance stream turns the left
 image into G per-pixel weights ``(B, G, H, W)`` that sum to 1 over G; the fusion
-keeps, at each cost cell, the largest weighted proposal (Algorithm 1, Eq. 5-6).
+keeps, at each cost cell, the largest weighted proposal (Algorithm 1, Eq. 5-6),
+or, with ``fusion="sum"``, their guidance-weighted sum.
 The NumPy twin is :mod:`stereo_edu.ref.two_stream`, fed with the state dict of
 :class:`TwoStream`.  Outputs follow the input's dtype and device.
 """
@@ -13,10 +14,10 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from ..ref.two_stream import MODES, check_mode, check_positive
+from ..ref.two_stream import FUSIONS, MODES, check_fusion, check_mode, check_positive
 from ._checks import check_cost, check_image
 
-__all__ = ["ProposalStream", "GuidanceStream", "TwoStream", "fuse", "MODES"]
+__all__ = ["ProposalStream", "GuidanceStream", "TwoStream", "fuse", "MODES", "FUSIONS"]
 
 
 def _check_cost_image(cost, image) -> None:
@@ -175,36 +176,57 @@ class GuidanceStream(nn.Module):
         return torch.softmax(self.logits(image), dim=1)
 
 
-def fuse(proposals: torch.Tensor, guidance: torch.Tensor) -> torch.Tensor:
-    """Fusion of the two streams: the largest guided proposal at each cost cell (steps 8-9).
+def fuse(proposals: torch.Tensor, guidance: torch.Tensor, fusion: str = "max") -> torch.Tensor:
+    """Fusion of the two streams at each cost cell (steps 8-9).
 
     Parameters
     ----------
     proposals : (B, G, D, H, W) float tensor
     guidance : (B, G, H, W) float tensor
         Weights over G (a softmax in :class:`GuidanceStream`).
+    fusion : {"max", "sum"}
+        ``"max"``: the largest guided proposal, Eq. 6 as the paper writes it;
+        ``"sum"``: the guidance-weighted sum of the proposals.
 
     Returns
     -------
     cost : (B, D, H, W) tensor
-        ``C_a(d, h, w) = max_g P(g, d, h, w) * G(g, h, w)``.
+        ``C_a(d, h, w) = max_g P(g, d, h, w) * G(g, h, w)`` (``"max"``) or
+        ``sum_g P(g, d, h, w) * G(g, h, w)`` (``"sum"``).
 
     Notes
     -----
-    Eq. 6 of the paper, as written.  The sign question: the max picks the
-    largest weighted cost, and the paper then applies soft-argmin to ``-C_a``
-    (Eq. 3, lower is better), so on a fixed cost the max would pick the
-    worst-looking proposal.  With learned proposals the network can absorb the
-    sign (a proposal can be ``-C0``), so we implement the max as written.  It is
-    differentiable almost everywhere: the gradient flows to the arg-max proposal
-    (and its guidance weight) only.
+    **The max, as written.**  The max picks the largest weighted cost, and the
+    paper then applies soft-argmin to ``-C_a`` (Eq. 3, lower is better), so on
+    a fixed cost the max would pick the worst-looking proposal; with learned
+    proposals the network can absorb the sign (a proposal can be ``-C0``).  Two
+    more things follow from multiplying by weights in (0, 1) before a max: a
+    proposal whose weight is near 0 contributes about 0, so once the guidance
+    is nearly one-hot the output is ``max(P_k, 0)`` and every negative cost --
+    the best matches, after the sign flip -- is clipped flat; and the gradient
+    reaches only the arg-max proposal and its weight, so the guidance that
+    leans to one proposal early is pushed further to it (chapter 05 shows the
+    shipped network's guidance one-hot almost everywhere).
+
+    **The sum.**  ``sum_g G_g P_g`` reads the softmax as what the paper calls
+    it, a probability over the proposals, and fuses by expectation: a
+    per-pixel convex mixture of G linear filters of the cost, i.e. an
+    image-guided, spatially varying aggregation filter -- what the classical
+    adaptive-support methods of chapter 02 hand-design.  Every proposal and
+    every weight gets a gradient, nothing is clipped, and with G identical
+    proposals the fusion returns that proposal whatever the guidance, so a
+    network whose proposals start as copies of the cost
+    (:meth:`ProposalStream.reset_identity`) starts as the network without
+    aggregation.  Both are differentiable (the max almost everywhere).
 
     Examples
     --------
     >>> P = torch.tensor([1.0, -4.0]).view(1, 2, 1, 1, 1)
-    >>> fuse(P, torch.tensor([0.5, 0.5]).view(1, 2, 1, 1)).flatten()
-    tensor([0.5000])
+    >>> w = torch.tensor([0.5, 0.5]).view(1, 2, 1, 1)
+    >>> fuse(P, w).flatten(), fuse(P, w, "sum").flatten()
+    (tensor([0.5000]), tensor([-1.5000]))
     """
+    fusion = check_fusion(fusion)
     if not isinstance(proposals, torch.Tensor) or proposals.ndim != 5 or not proposals.is_floating_point():
         got = tuple(proposals.shape) if isinstance(proposals, torch.Tensor) else type(proposals).__name__
         raise ValueError(f"proposals must be a float tensor (B, G, D, H, W), got {got}")
@@ -214,6 +236,8 @@ def fuse(proposals: torch.Tensor, guidance: torch.Tensor) -> torch.Tensor:
         got = tuple(guidance.shape) if isinstance(guidance, torch.Tensor) else type(guidance).__name__
         raise ValueError(f"guidance must be a float tensor (B, G, H, W) = ({B}, {G}, {H}, {W}) to match "
                          f"proposals, got {got}")
+    if fusion == "sum":
+        return torch.einsum("bgdhw,bghw->bdhw", proposals, guidance)           # (B, D, H, W)
     return (proposals * guidance[:, :, None]).amax(dim=1)               # (B, D, H, W)
 
 
@@ -228,11 +252,14 @@ class TwoStream(nn.Module):
         Hidden channels of the guidance stream; >= 1.
     mode : {"two-stream", "no-guidance", "no-proposals"}
         The full model or one of the ablations of Table 4.
+    fusion : {"max", "sum"}
+        How the guidance selects among the proposals (:func:`fuse`).
 
     Notes
     -----
-    ``"two-stream"``: ``fuse(proposal(C0), guidance(I))``.  ``"no-guidance"``: no
-    ``guidance`` child, the max over g of the proposals, unweighted.
+    ``"two-stream"``: ``fuse(proposal(C0), guidance(I), fusion)``.  ``"no-guidance"``: no
+    ``guidance`` child, the max over g of the proposals, unweighted (their mean with
+    ``fusion="sum"``, the sum under uniform weights).
     ``"no-proposals"``: no ``proposal`` child; we read it as the fusion of G
     copies of ``C0`` with the guidance, ``max_g C0 * G_g``, which equals
     ``C0 * max_g G`` where ``C0 >= 0`` and ``C0 * min_g G`` where ``C0 < 0``: a
@@ -253,9 +280,10 @@ class TwoStream(nn.Module):
     4176
     """
 
-    def __init__(self, proposals: int = 8, width: int = 16, mode: str = "two-stream"):
+    def __init__(self, proposals: int = 8, width: int = 16, mode: str = "two-stream", fusion: str = "max"):
         super().__init__()
         self.mode = check_mode(mode)
+        self.fusion = check_fusion(fusion)
         self.proposals = check_positive(proposals, "proposals")
         width = check_positive(width, "width")
         if mode != "no-proposals":
@@ -278,11 +306,11 @@ class TwoStream(nn.Module):
     def _select(self, cost, P, Gw):
         """Steps 8-9 for this mode: proposals (or G copies of the cost) weighted, max over G."""
         if self.mode == "two-stream":
-            return fuse(P, Gw)
+            return fuse(P, Gw, self.fusion)
         if self.mode == "no-guidance":
-            return P.amax(dim=1)
+            return P.amax(dim=1) if self.fusion == "max" else P.mean(dim=1)
         B, D, H, W = cost.shape
-        return fuse(cost[:, None].expand(B, self.proposals, D, H, W), Gw)
+        return fuse(cost[:, None].expand(B, self.proposals, D, H, W), Gw, self.fusion)
 
     def _select_in_chunks(self, cost, Gw, chunk: int):
         """The same as the whole-volume path, ``chunk`` disparities at a time (inference only).

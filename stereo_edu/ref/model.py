@@ -27,11 +27,11 @@ from .cost import _ad, _census
 from .cost_net import cost_net
 from .disparity import soft_argmin
 from .features import feature_extractor
-from .two_stream import MODES, two_stream
+from .two_stream import FUSIONS, MODES, check_fusion, two_stream
 from .volume import feature_volume
 
-__all__ = ["AGGREGATIONS", "COSTS", "INITIAL_COST_SCALE", "TWO_STREAM_MODES", "ModelConfig", "forward",
-           "sub_params"]
+__all__ = ["AGGREGATIONS", "COSTS", "FUSIONS", "INITIAL_COST_SCALE", "TWO_STREAM_MODES", "ModelConfig",
+           "forward", "sub_params"]
 
 #: What follows the initial cost C0: the learned aggregation and its ablations (Table 4), none, or a
 #: classical filter of C0.
@@ -88,12 +88,18 @@ class ModelConfig:
     census_radius : int
         Window radius of the census transform for ``cost="census"``: 3, a
         7 x 7 window (48 bits), the default of :func:`stereo_edu.ref.cost.census`.
+    fusion : str
+        One of :data:`FUSIONS`, for the two-stream modes: ``"max"``, Eq. 6 of
+        the paper as written, or ``"sum"``, the guidance-weighted sum of the
+        proposals (:func:`stereo_edu.nn.two_stream.fuse` says why).  With
+        ``"sum"`` the proposal stream starts as the identity, so the network
+        starts as the one without aggregation and learns what to add.
 
     Notes
     -----
     ``to_dict`` / ``from_dict`` give the plain dict stored in checkpoints; a
-    stored config without ``cost`` / ``census_radius`` (older checkpoints) reads
-    as ``"learned"`` / 3.
+    stored config without ``cost`` / ``census_radius`` / ``fusion`` (older
+    checkpoints) reads as ``"learned"`` / 3 / ``"max"``.
 
     **The scale of a classical cost.**  Soft-argmin weighs hypothesis d by
     ``softmax(-C)``; a cost in [0, 1], whose best and second-best values differ
@@ -138,6 +144,7 @@ class ModelConfig:
     guided_eps: float = 1e-2
     cost: str = "learned"
     census_radius: int = 3
+    fusion: str = "max"
 
     def __post_init__(self):
         checked = {
@@ -158,6 +165,7 @@ class ModelConfig:
         if not isinstance(self.aggregation, str) or self.aggregation not in AGGREGATIONS:
             raise ValueError(f"aggregation must be one of {', '.join(map(repr, AGGREGATIONS))}, "
                              f"got {self.aggregation!r}")
+        check_fusion(self.fusion)
         eps = self.guided_eps
         if (isinstance(eps, bool) or not isinstance(eps, numbers.Real) or not math.isfinite(eps)
                 or eps <= 0):
@@ -316,7 +324,8 @@ def forward(params: dict[str, np.ndarray], config, left: np.ndarray, right: np.n
     else:
         cost = _classical_cost(params, config, left, right)                       # (D, H, W)
     if config.aggregation in TWO_STREAM_MODES:
-        cost = two_stream(params, cost, left, mode=config.aggregation, prefix="aggregation.")
+        cost = two_stream(params, cost, left, mode=config.aggregation, fusion=config.fusion,
+                          prefix="aggregation.")
     elif config.aggregation == "box":
         cost = box(cost, radius=config.box_radius)
     elif config.aggregation == "guided":

@@ -14,10 +14,14 @@ import numpy as np
 from .._checks import _describe, as_image, check_positive_int, check_volume
 from .layers import conv2d, conv3d, relu
 
-__all__ = ["MODES", "proposals", "guidance", "fuse", "two_stream"]
+__all__ = ["MODES", "FUSIONS", "proposals", "guidance", "fuse", "two_stream"]
 
 #: The full model and the two ablations of the paper's Table 4.
 MODES = ("two-stream", "no-guidance", "no-proposals")
+
+#: How the guidance selects among the proposals: ``"max"``, Eq. 6 as the paper writes it
+#: (``max_g P_g * G_g``), or ``"sum"``, the guidance-weighted mixture ``sum_g P_g * G_g``.
+FUSIONS = ("max", "sum")
 
 
 def check_positive(value, name: str) -> int:
@@ -30,6 +34,13 @@ def check_mode(mode) -> str:
     if mode not in MODES:
         raise ValueError(f"mode must be one of {', '.join(map(repr, MODES))}, got {mode!r}")
     return mode
+
+
+def check_fusion(fusion) -> str:
+    """``fusion`` is one of :data:`FUSIONS`."""
+    if not isinstance(fusion, str) or fusion not in FUSIONS:
+        raise ValueError(f"fusion must be one of {', '.join(map(repr, FUSIONS))}, got {fusion!r}")
+    return fusion
 
 
 def _get(params, key: str) -> np.ndarray:
@@ -137,41 +148,48 @@ def guidance(params: dict[str, np.ndarray], image: np.ndarray, *, prefix: str = 
     return z / z.sum(axis=0, keepdims=True)
 
 
-def fuse(proposals: np.ndarray, guidance: np.ndarray) -> np.ndarray:
-    """Fusion: the largest guided proposal at each cost cell (Algorithm 1, steps 8-9).
+def fuse(proposals: np.ndarray, guidance: np.ndarray, fusion: str = "max") -> np.ndarray:
+    """Fusion of the two streams at each cost cell (Algorithm 1, steps 8-9).
 
     Parameters
     ----------
     proposals : (G, D, H, W) float ndarray
     guidance : (G, H, W) float ndarray
+    fusion : {"max", "sum"}
+        ``"max"``: the largest guided proposal, Eq. 6 as written; ``"sum"``: the
+        guidance-weighted sum of the proposals.
 
     Returns
     -------
     cost : (D, H, W) ndarray
-        ``C_a(d, h, w) = max_g P(g, d, h, w) * G(g, h, w)``.
+        ``C_a(d, h, w) = max_g P(g, d, h, w) * G(g, h, w)`` (``"max"``) or
+        ``sum_g P(g, d, h, w) * G(g, h, w)`` (``"sum"``).
 
     Notes
     -----
-    Eq. 6 of the paper, implemented as written; see
-    :func:`stereo_edu.nn.two_stream.fuse` for the sign question (the max keeps
-    the largest weighted cost, which soft-argmin then reads as the worst).
+    See :func:`stereo_edu.nn.two_stream.fuse` for the sign question of the
+    max (it keeps the largest weighted cost, which soft-argmin then reads as
+    the worst) and for why the sum is the better-posed reading.
 
     Examples
     --------
-    >>> fuse(np.array([1.0, -4.0]).reshape(2, 1, 1, 1), np.full((2, 1, 1), 0.5)).ravel()
-    array([0.5])
+    >>> P = np.array([1.0, -4.0]).reshape(2, 1, 1, 1)
+    >>> fuse(P, np.full((2, 1, 1), 0.5)).ravel(), fuse(P, np.full((2, 1, 1), 0.5), "sum").ravel()
+    (array([0.5]), array([-1.5]))
     """
+    fusion = check_fusion(fusion)
     if not isinstance(proposals, np.ndarray) or proposals.ndim != 4:
         raise ValueError(f"proposals must be a (G, D, H, W) array, got {_describe(proposals)}")
     G, D, H, W = proposals.shape
     if not isinstance(guidance, np.ndarray) or guidance.shape != (G, H, W):
         raise ValueError(f"guidance must be a (G, H, W) = ({G}, {H}, {W}) array to match proposals, "
                          f"got {_describe(guidance)}")
-    return (proposals * guidance[:, None]).max(axis=0)                            # (D, H, W)
+    weighted = proposals * guidance[:, None]                                      # (G, D, H, W)
+    return weighted.max(axis=0) if fusion == "max" else weighted.sum(axis=0)      # (D, H, W)
 
 
 def two_stream(params: dict[str, np.ndarray], cost: np.ndarray, image: np.ndarray, *,
-               mode: str = "two-stream", prefix: str = "") -> np.ndarray:
+               mode: str = "two-stream", fusion: str = "max", prefix: str = "") -> np.ndarray:
     """Learned two-stream aggregation of a cost volume (Algorithm 1).
 
     Parameters
@@ -184,6 +202,8 @@ def two_stream(params: dict[str, np.ndarray], cost: np.ndarray, image: np.ndarra
         The left image, uint8 or float in [0, 1].
     mode : {"two-stream", "no-guidance", "no-proposals"}
         As :class:`stereo_edu.nn.two_stream.TwoStream`.
+    fusion : {"max", "sum"}
+        As :func:`fuse`.
     prefix : str
         Key prefix of the module in ``params`` (e.g. ``"aggregation."`` in a full model).
 
@@ -194,8 +214,9 @@ def two_stream(params: dict[str, np.ndarray], cost: np.ndarray, image: np.ndarra
 
     Notes
     -----
-    ``"two-stream"``: ``fuse(proposals(C0), guidance(I))`` (Eq. 6);
-    ``"no-guidance"``: ``max_g P_g``; ``"no-proposals"``: ``max_g C0 * G_g``.
+    ``"two-stream"``: ``fuse(proposals(C0), guidance(I), fusion)`` (Eq. 6);
+    ``"no-guidance"``: ``max_g P_g`` (``"max"``) or ``mean_g P_g`` (``"sum"``,
+    the uniform guidance); ``"no-proposals"``: ``fuse`` of G copies of ``C0``.
 
     Examples
     --------
@@ -208,7 +229,7 @@ def two_stream(params: dict[str, np.ndarray], cost: np.ndarray, image: np.ndarra
     >>> two_stream(p, np.zeros((3, 4, 5)), np.zeros((4, 5, 3)), mode="no-guidance")[:, 0, 0]
     array([1., 1., 1.])
     """
-    mode = check_mode(mode)
+    mode, fusion = check_mode(mode), check_fusion(fusion)
     cost = check_volume(cost)
     image = _image(image, cost.dtype)
     if image.shape != cost.shape[1:] + (3,):
@@ -217,6 +238,8 @@ def two_stream(params: dict[str, np.ndarray], cost: np.ndarray, image: np.ndarra
     if mode != "no-guidance":
         g = guidance(params, image, prefix=prefix + "guidance.")                 # (G, H, W)
     if mode == "no-proposals":
-        return fuse(np.broadcast_to(cost, (g.shape[0],) + cost.shape), g)
+        return fuse(np.broadcast_to(cost, (g.shape[0],) + cost.shape), g, fusion)
     P = proposals(params, cost, prefix=prefix + "proposal.")                      # (G, D, H, W)
-    return P.max(axis=0) if mode == "no-guidance" else fuse(P, g)
+    if mode == "no-guidance":
+        return P.max(axis=0) if fusion == "max" else P.mean(axis=0)
+    return fuse(P, g, fusion)
