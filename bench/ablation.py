@@ -4,11 +4,11 @@
 
 Trains ``two-stream``, ``no-guidance``, ``no-proposals`` and ``none`` (Eq. 6's max fusion, as the
 paper), and ``two-stream-sum`` (the two streams with the guidance-weighted sum, ``fusion="sum"``),
-with the recipe of the shipped checkpoint (``data/checkpoints/README.md``: F = 8, G = 4, D = 64, 64x160 synthetic crops in
-batches of 2, Adam 1e-3 with a cosine decay over the run, seed 0) but fewer steps (1500 by
-default, against the shipped 8000), each into ``OUT/<name>`` (a run
-already there is resumed or, when finished, reused), then reads the last validation of each:
-the 16 held-out synthetic 128x256 pairs and the Motorcycle sample (full size, D = 64; never
+with the recipe of the shipped checkpoint (``data/checkpoints/README.md``: F = 8, G = 4, D = 64,
+64x160 synthetic crops in batches of 2, Adam 1e-3 with a cosine decay over the run, seed 0) but
+fewer steps (1500 by default, against the shipped 8000), each into ``OUT/<name>`` (a run already
+there is resumed or, when finished, reused), then reads the last validation of each: the 16 held-out
+synthetic 128x256 pairs and the Motorcycle sample (full size, D = 64; never
 trained on).  Prints a Markdown table with the paper's Scene Flow figures beside, and writes
 it as JSON with ``--json``.  The five runs of 1500 steps take 35-60 min on 2 CPU cores (0.3-0.8 s a
 step, depending on the day's machine).
