@@ -56,7 +56,9 @@ def main() -> None:
         ("cross, se.aggregate(cost, left)", median_seconds(lambda: agg.cross(volume, left), rep), 8.0),
         ("cross, left and right crosses", median_seconds(lambda: agg.cross(volume, left, right), rep), None),
         ("guided r=9, colour guide", median_seconds(lambda: agg.guided(volume, left, radius=9), rep), 12.0),
-        ("sgm, 8 paths", median_seconds(lambda: agg.sgm(volume, left), rep), None),
+        ("sgm, 8 paths (compiled)", median_seconds(lambda: agg.sgm(volume, left, impl="compiled"), rep),
+         None),
+        ("sgm, 8 paths (NumPy fast)", median_seconds(lambda: agg.sgm(volume, left, impl="fast"), rep), None),
     ]
     t_bil = median_seconds(lambda: agg.bilateral(volume, left, right, radius=8), 1)
     rows.append(("guided r=9 (plain, teaching)", once_seconds(lambda: agg.guided(volume, left, impl="plain")),

@@ -1,9 +1,12 @@
 import numpy as np
 import pytest
 
+from stereo_edu.ref import sgm as sgm_module
 from stereo_edu.ref.cost import ad
 from stereo_edu.ref.disparity import wta
 from stereo_edu.ref.sgm import DIRECTIONS_4, DIRECTIONS_8, sgm
+
+IMPLS = ("compiled", "fast", "plain")
 
 
 def _path_by_loops(cost, r, p1, p2map):
@@ -46,7 +49,7 @@ def test_one_path_equals_the_loops(rng, r, adaptive):
     left = rng.random((5, 7, 3)).astype(np.float32)        # as sgm sees it after as_image
     p2map = _p2_by_definition(left.astype(np.float64), r, 0.1, 0.4) if adaptive else np.full((5, 7), 0.4)
     want = _path_by_loops(cost, r, 0.1, p2map)
-    for impl in ("fast", "plain"):
+    for impl in IMPLS:
         got = sgm(cost, left, p1=0.1, p2=0.4, paths=[r], adaptive_p2=adaptive, impl=impl)
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
 
@@ -59,20 +62,41 @@ def test_paths_are_averaged(rng, paths, dirs):
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-@pytest.mark.parametrize("paths", [4, 8])
+@pytest.mark.parametrize("paths", [4, 8, [(1, -1), (0, -1), (-1, 1)]])
 @pytest.mark.parametrize("adaptive", [False, True])
-def test_fast_equals_plain(rng, dtype, paths, adaptive):
-    cost = rng.random((6, 9, 8)).astype(dtype)
-    left = rng.integers(0, 256, (9, 8, 3), dtype=np.uint8)
-    fast = sgm(cost, left, paths=paths, adaptive_p2=adaptive)
+@pytest.mark.parametrize("shape", [(6, 9, 8), (1, 17, 5), (3, 8, 1), (5, 1, 11)])
+def test_compiled_and_fast_equal_plain(rng, dtype, paths, adaptive, shape):
+    """Shapes: two row blocks of the compiled kernel (8 rows each), one disparity, one column, one row."""
+    D, H, W = shape
+    cost = rng.random(shape).astype(dtype)
+    left = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
     plain = sgm(cost, left, paths=paths, adaptive_p2=adaptive, impl="plain")
-    assert fast.dtype == plain.dtype == dtype and fast.shape == cost.shape
     tol = dict(rtol=1e-4, atol=1e-5) if dtype == np.float32 else dict(rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(fast, plain, **tol)
+    for impl in ("compiled", "fast"):
+        got = sgm(cost, left, paths=paths, adaptive_p2=adaptive, impl=impl)
+        assert got.dtype == plain.dtype == dtype and got.shape == cost.shape
+        np.testing.assert_allclose(got, plain, **tol)
+
+
+def test_auto_is_compiled_with_numba_and_fast_without(rng, monkeypatch):
+    cost = rng.random((4, 10, 12)).astype(np.float32)
+    calls = []
+    real = sgm_module._sgm_fast
+    monkeypatch.setattr(sgm_module, "_sgm_fast", lambda *a: calls.append(1) or real(*a))
+    auto = sgm(cost)
+    assert not calls                                        # numba is a dependency: compiled
+    monkeypatch.setattr(sgm_module, "_numba_available", lambda: False)
+    np.testing.assert_allclose(sgm(cost), auto, rtol=1e-5, atol=1e-6)
+    assert calls == [1]
+
+
+def test_compiled_reads_a_non_contiguous_volume(rng):
+    cost = rng.random((5, 12, 9)).transpose(0, 2, 1)         # (5, 9, 12), not C-contiguous
+    np.testing.assert_allclose(sgm(cost, impl="compiled"), sgm(cost, impl="plain"), rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("paths", [4, 8])
-@pytest.mark.parametrize("impl", ["fast", "plain"])
+@pytest.mark.parametrize("impl", IMPLS)
 def test_constant_cost_stays_constant(rng, paths, impl):
     cost = np.full((5, 7, 9), 0.3, np.float32)
     left = rng.random((7, 9, 3))
@@ -130,7 +154,7 @@ def test_dtypes_and_one_disparity(rng):
     (dict(paths=[(2, 0)]), r"paths must be 4, 8 or .*, got \[\(2, 0\)\]"),
     (dict(paths=[(0, 1), (0, 1)]), r"paths must be 4, 8 or .*distinct"),
     (dict(paths=[]), r"paths must be 4, 8 or .*, got \[\]"),
-    (dict(impl="cuda"), r"impl must be 'fast' or 'plain', got 'cuda'"),
+    (dict(impl="cuda"), r"impl must be one of 'auto', 'compiled', 'fast', 'plain', got 'cuda'"),
     (dict(adaptive_p2=True), r"adaptive_p2=True needs the left image"),
     (dict(adaptive_p2=True, left=np.zeros((5, 6))),
      r"left has size \(5, 6\) but cost has \(H, W\) = \(5, 7\)"),

@@ -5,11 +5,14 @@ for a disparity change of one pixel and ``P2`` for any larger jump; the paths
 are summed.  The fast implementation steps through each path one whole line
 at a time, in a layout where that line is a block of contiguous rows, and
 writes into preallocated buffers; ``impl="plain"`` is the same recursion
-written for reading, and the tests hold the two equal.
+written for reading; ``impl="compiled"`` runs it as a Numba loop
+(:mod:`stereo_edu.ref._compiled`, 2.5-3.5x faster than the fast NumPy
+layout here); the tests hold the three equal.
 """
 
 from __future__ import annotations
 
+import functools
 import numbers
 
 import numpy as np
@@ -26,6 +29,19 @@ DIRECTIONS_8 = DIRECTIONS_4 + ((1, 1), (1, -1), (-1, 1), (-1, -1))
 #: compromise between AD (best alone at 0.03 / 0.3) and census 7x7 / 48 bits (best alone at 0.24 / 1.2).
 DEFAULT_P1 = 0.04
 DEFAULT_P2 = 0.5
+
+
+#: The implementations of :func:`sgm`; "auto" is "compiled" where Numba imports, else "fast".
+IMPLS = ("auto", "compiled", "fast", "plain")
+
+
+@functools.cache
+def _numba_available() -> bool:
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def _real(value, name: str, lo: float) -> float:
@@ -142,7 +158,7 @@ def _sgm_fast(cost, dirs, p1, p2maps) -> np.ndarray:
 
 def sgm(cost: np.ndarray, left: np.ndarray | None = None, right: np.ndarray | None = None, *,
         p1: float = DEFAULT_P1, p2: float = DEFAULT_P2, paths=8, adaptive_p2: bool = False,
-        impl: str = "fast") -> np.ndarray:
+        impl: str = "auto") -> np.ndarray:
     """Semi-global matching: the cost summed along 4 or 8 path directions.
 
     Parameters
@@ -163,8 +179,11 @@ def sgm(cost: np.ndarray, left: np.ndarray | None = None, right: np.ndarray | No
         ``(0, 1)`` being the path that runs from left to right.
     adaptive_p2 : bool
         Lower P2 across intensity edges of ``left``, where disparity jumps are likely.
-    impl : {"fast", "plain"}
-        ``"plain"`` is the readable version, one path at a time in the natural layout.
+    impl : {"auto", "compiled", "fast", "plain"}
+        ``"plain"`` is the readable version, one path at a time in the natural layout;
+        ``"fast"`` the same recursion in whole-line NumPy steps; ``"compiled"`` a Numba
+        loop over both halves of the paths on two threads; ``"auto"`` (the default) is
+        ``"compiled"`` where Numba is installed, else ``"fast"``.
 
     Returns
     -------
@@ -186,8 +205,9 @@ def sgm(cost: np.ndarray, left: np.ndarray | None = None, right: np.ndarray | No
     ``adaptive_p2``, ``P2(p) = max(P1, P2 / max(1, |I(p) - I(p - r)|))`` with ``I``
     the mean of the colour channels of ``left`` in grey levels 0..255 (Hirschmüller's
     ``P2'/|I_p - I_q|``, bounded by P2 where the image is flat).  On Motorcycle
-    (D = 64, 500 x 741) 8 paths take about 0.37 s on 2 cores, 8x a 9 x 9
-    ``cv2.boxFilter`` per slice; the plain version about 1 s.
+    (D = 64, 500 x 741) 8 paths take about 0.37 s on 2 cores with ``"fast"``,
+    8x a 9 x 9 ``cv2.boxFilter`` per slice, the plain version about 1 s, and
+    the compiled one 2.5-3.5x less than ``"fast"`` (``bench/classical.py``).
 
     References
     ----------
@@ -212,8 +232,10 @@ def sgm(cost: np.ndarray, left: np.ndarray | None = None, right: np.ndarray | No
     p1 = _real(p1, "p1", 0.0)
     p2 = _real(p2, "p2", p1)
     dirs = _directions(paths)
-    if impl not in ("fast", "plain"):
-        raise ValueError(f"impl must be 'fast' or 'plain', got {impl!r}")
+    if impl not in IMPLS:
+        raise ValueError(f"impl must be one of {', '.join(map(repr, IMPLS))}, got {impl!r}")
+    if impl == "auto":
+        impl = "compiled" if _numba_available() else "fast"
     p2maps = {None: p2}
     if adaptive_p2:
         if left is None:
@@ -224,6 +246,10 @@ def sgm(cost: np.ndarray, left: np.ndarray | None = None, right: np.ndarray | No
         p2maps.update({r: m.astype(cost.dtype) for r, m in _p2_maps(left, dirs, p1, p2, H, W).items()})
     if impl == "plain":
         total = sum(_path_plain(cost, r, p1, p2maps.get(r, p2)) for r in dirs)
+    elif impl == "compiled":
+        from . import _compiled
+
+        total = _compiled.sgm(cost, dirs, p1, p2maps)
     else:
         total = _sgm_fast(cost, dirs, p1, p2maps)
     total *= cost.dtype.type(1 / len(dirs))
