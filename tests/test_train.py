@@ -270,11 +270,12 @@ def _wait_for_step(path: Path, step: int, proc: subprocess.Popen, timeout: float
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
 def test_an_interrupted_run_loses_at_most_one_interval(sig, tmp_path):
-    # --steps 150: the signal must land before the end even on a loaded machine, where the test's own
-    # polling can lag the run by a second (with 40 tiny steps the run once finished first)
-    flags = [f if f != "4" else "150" for f in TINY_FLAGS]
+    flags = [f if f != "4" else "40" for f in TINY_FLAGS]                   # --steps 40
     flags[flags.index("--val-every") + 1] = "0"
-    proc = _cli("train", "--out", str(tmp_path / "run"), *flags)
+    # A shell that starts pytest in the background (`make test &`) ignores SIGINT for it, the child
+    # inherits that, and Python then never raises KeyboardInterrupt: give the run SIGINT's default back.
+    proc = _cli("train", "--out", str(tmp_path / "run"), *flags,
+                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     ckpt = tmp_path / "run" / CHECKPOINT
     _wait_for_step(ckpt, 4, proc)
     proc.send_signal(sig)
@@ -283,7 +284,7 @@ def test_an_interrupted_run_loses_at_most_one_interval(sig, tmp_path):
     if sig == signal.SIGINT:
         assert "interrupted" in err
     stored = load_checkpoint(ckpt)[1]["extra"]["step"]
-    assert 4 <= stored < 150 and stored % 2 == 0                            # every 2 steps
+    assert 4 <= stored < 40 and stored % 2 == 0                             # every 2 steps
     resumed = _cli("train", "--out", str(tmp_path / "run"), "--resume", "--quiet")
     unbroken = _cli("train", "--out", str(tmp_path / "unbroken"), *flags)  # same threads as the others
     assert resumed.wait(timeout=300) == 0 and unbroken.wait(timeout=300) == 0
