@@ -140,13 +140,34 @@ def test_right_disparity_of_a_shifted_pair_is_k(rng, k):
     np.testing.assert_array_equal(disp_right[:, : 15 - k], k)     # right x' is seen at left x' + k
 
 
-def test_right_disparity_matches_its_definition(rng):
+@pytest.mark.parametrize("impl", ["compiled", "numpy"])
+def test_right_disparity_matches_its_definition(rng, impl):
     cost = rng.random((5, 6, 9))
     want = np.zeros((6, 9))
     for y in range(6):
         for x in range(9):
             want[y, x] = np.argmin([cost[d, y, x + d] for d in range(5) if x + d < 9])
-    np.testing.assert_array_equal(right_disparity(cost), want)
+    np.testing.assert_array_equal(right_disparity(cost, impl=impl), want)
+
+
+@pytest.mark.parametrize("dtype", [np.float16, np.float32, np.float64])
+@pytest.mark.parametrize("shape", [(7, 9, 13), (1, 4, 5), (6, 3, 1), (9, 1, 4)])
+def test_compiled_winner_take_all_equals_numpy_ties_included(rng, dtype, shape):
+    """Costs on a coarse grid tie often; both views must keep the smallest d, as np.argmin does."""
+    cost = (rng.integers(0, 3, shape) / 2).astype(dtype)
+    for f in (wta, right_disparity):
+        got, want = f(cost, impl="compiled"), f(cost, impl="numpy")
+        assert got.dtype == want.dtype == np.float32
+        np.testing.assert_array_equal(got, want)
+    strided = np.asarray(cost, np.float64).transpose(0, 2, 1)   # not C-contiguous
+    np.testing.assert_array_equal(wta(strided), wta(strided, impl="numpy"))
+
+
+def test_winner_take_all_impl_is_checked():
+    with pytest.raises(ValueError, match="impl must be one of 'auto', 'compiled', 'numpy', got 'gpu'"):
+        wta(np.zeros((2, 3, 4)), impl="gpu")
+    with pytest.raises(ValueError, match="impl must be one of 'auto', 'compiled', 'numpy', got 'gpu'"):
+        right_disparity(np.zeros((2, 3, 4)), impl="gpu")
 
 
 def test_lr_check_of_a_consistent_pair_keeps_all_it_can(rng):

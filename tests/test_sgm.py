@@ -85,7 +85,7 @@ def test_auto_is_compiled_with_numba_and_fast_without(rng, monkeypatch):
     monkeypatch.setattr(sgm_module, "_sgm_fast", lambda *a: calls.append(1) or real(*a))
     auto = sgm(cost)
     assert not calls                                        # numba is a dependency: compiled
-    monkeypatch.setattr(sgm_module, "_numba_available", lambda: False)
+    monkeypatch.setattr(sgm_module, "_numba_available", lambda: False)         # as without numba
     np.testing.assert_allclose(sgm(cost), auto, rtol=1e-5, atol=1e-6)
     assert calls == [1]
 

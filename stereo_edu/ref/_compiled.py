@@ -1,10 +1,13 @@
-"""Compiled loops (Numba) behind ``sgm(..., impl="compiled")``.
+"""Compiled loops (Numba) behind the ``impl="compiled"`` paths of :mod:`stereo_edu.ref`.
 
-The kernel here is the recursion of :func:`stereo_edu.ref.sgm.sgm`, written
-once more so that a compiler can keep the working set in registers and cache:
-all four forward paths in one pass from the top row down, the four backward
-ones in a pass from the bottom up, the two passes on two threads.  The tests
-hold it equal to the NumPy versions.  :mod:`stereo_edu.ref.sgm` imports this
+:func:`sgm` is the recursion of :func:`stereo_edu.ref.sgm.sgm`, written once
+more so that a compiler can keep the working set in registers and cache: all
+four forward paths in one pass from the top row down, the four backward ones
+in a pass from the bottom up, the two passes on two threads.  :func:`argmin_d`
+is winner-take-all for either view (:func:`stereo_edu.ref.disparity.wta`,
+:func:`~stereo_edu.ref.disparity.right_disparity`) in one pass over the
+volume, row by row on all threads.  The tests hold each equal to its NumPy
+twin.  :mod:`stereo_edu.ref.sgm` imports this
 module only when the compiled path runs, so ``import stereo_edu`` compiles
 nothing; the first call compiles (a few seconds) and caches the machine code
 on disk (``__pycache__``), so later processes start at once.
@@ -165,3 +168,25 @@ def sgm(cost: np.ndarray, dirs, p1: float, p2maps: dict) -> np.ndarray:
         p2[k] = p2maps.get(r, p2maps[None])
     use = np.array([r in dirs for r in ORDER])
     return sgm8(np.ascontiguousarray(cost), use, cost.dtype.type(p1), p2)
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def argmin_d(cost, right):
+    """(H, W) float32: ``argmin_d cost[d, y, x]`` (left view), or ``argmin_d cost[d, y, x' + d]``
+    over ``x' + d < W`` (``right``); ties go to the smallest d, as ``np.argmin`` and the NumPy twins.
+    """
+    D, H, W = cost.shape
+    out = np.zeros((H, W), np.float32)
+    for y in numba.prange(H):
+        best = cost[0, y].copy()
+        arg = out[y]
+        for d in range(1, D):
+            n = W - d if right else W
+            src = cost[d, y, d:] if right else cost[d, y]
+            b, a = best[:n], arg[:n]
+            df = np.float32(d)
+            for i in range(n):
+                if src[i] < b[i]:
+                    b[i] = src[i]
+                    a[i] = df
+    return out

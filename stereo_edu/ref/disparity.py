@@ -14,6 +14,7 @@ import numbers
 import numpy as np
 
 from .._checks import as_image, check_disp, check_mask, check_volume
+from ._numba import available as _numba_available
 
 __all__ = ["wta", "soft_argmin", "subpixel", "right_disparity", "lr_check", "remove_speckles", "fill_holes",
            "weighted_median", "disparity_loss"]
@@ -26,18 +27,41 @@ def _positive(value, name: str, *, zero: bool = False) -> float:
     return float(value)
 
 
+#: The implementations of :func:`wta` and :func:`right_disparity`: "auto" is "compiled" where
+#: Numba imports, else "numpy".
+ARGMIN_IMPLS = ("auto", "compiled", "numpy")
+
+
+def _compiled_argmin(cost: np.ndarray, impl, right: bool) -> np.ndarray | None:
+    """The compiled winner-take-all of ``cost`` when ``impl`` asks for it (and can), else None."""
+    if impl not in ARGMIN_IMPLS:
+        raise ValueError(f"impl must be one of {', '.join(map(repr, ARGMIN_IMPLS))}, got {impl!r}")
+    if impl == "numpy" or (impl == "auto" and not _numba_available()):
+        return None
+    from . import _compiled
+
+    if cost.dtype not in (np.float32, np.float64):
+        cost = cost.astype(np.float32)
+    return _compiled.argmin_d(np.ascontiguousarray(cost), right)
+
+
 def _float(a: np.ndarray) -> np.dtype:
     """float64 stays float64; everything else computes in float32."""
     return np.dtype(np.float64) if a.dtype == np.float64 else np.dtype(np.float32)
 
 
-def wta(cost: np.ndarray) -> np.ndarray:
+def wta(cost: np.ndarray, *, impl: str = "auto") -> np.ndarray:
     """Winner-take-all: the disparity of the lowest cost at each pixel.
 
     Parameters
     ----------
     cost : (D, H, W) float ndarray
         Matching cost; lower is better.
+    impl : {"auto", "compiled", "numpy"}
+        ``"numpy"``: ``cost.argmin(axis=0)``, which walks the volume with a stride of
+        ``H * W``; ``"compiled"``: a Numba loop that reads it row by row, in one pass on all
+        threads (the same result, about 5x faster on Motorcycle); ``"auto"``: compiled
+        where Numba is installed.
 
     Returns
     -------
@@ -51,7 +75,8 @@ def wta(cost: np.ndarray) -> np.ndarray:
     array([[1., 0.]], dtype=float32)
     """
     cost = check_volume(cost)
-    return cost.argmin(axis=0).astype(np.float32)
+    fast = _compiled_argmin(cost, impl, right=False)
+    return cost.argmin(axis=0).astype(np.float32) if fast is None else fast
 
 
 def soft_argmin(cost: np.ndarray, *, temperature: float = 1.0) -> np.ndarray:
@@ -152,13 +177,15 @@ def subpixel(cost: np.ndarray, disp: np.ndarray) -> np.ndarray:
     return disp.astype(_float(cost)) + np.clip(delta, -0.5, 0.5)
 
 
-def right_disparity(cost: np.ndarray) -> np.ndarray:
+def right_disparity(cost: np.ndarray, *, impl: str = "auto") -> np.ndarray:
     """The right view's disparity from the left view's volume, without a second matching.
 
     Parameters
     ----------
     cost : (D, H, W) float ndarray
         Left-view cost: ``cost[d, y, x]`` compares left ``(y, x)`` with right ``(y, x - d)``.
+    impl : {"auto", "compiled", "numpy"}
+        As :func:`wta`: the NumPy loop over disparities, or a compiled one.
 
     Returns
     -------
@@ -185,10 +212,13 @@ def right_disparity(cost: np.ndarray) -> np.ndarray:
     array([[0., 1., 0.]], dtype=float32)
     """
     cost = check_volume(cost)
+    fast = _compiled_argmin(cost, impl, right=True)
+    if fast is not None:
+        return fast
     D, H, W = cost.shape
     best = cost[0].copy()                                           # (H, W) lowest cost so far
     arg = np.zeros((H, W), np.float32)
-    for d in range(1, D):
+    for d in range(1, min(D, W)):                                   # d >= W: no left pixel at all
         diagonal = cost[d, :, d:]                                   # (H, W - d): right x' = 0 .. W - d - 1
         better = diagonal < best[:, : W - d]
         np.copyto(best[:, : W - d], diagonal, where=better)

@@ -12,12 +12,12 @@ layout here); the tests hold the three equal.
 
 from __future__ import annotations
 
-import functools
 import numbers
 
 import numpy as np
 
 from .._checks import as_image, check_volume
+from ._numba import available as _numba_available
 
 __all__ = ["sgm", "DIRECTIONS_4", "DIRECTIONS_8", "DEFAULT_P1", "DEFAULT_P2"]
 
@@ -33,15 +33,6 @@ DEFAULT_P2 = 0.5
 
 #: The implementations of :func:`sgm`; "auto" is "compiled" where Numba imports, else "fast".
 IMPLS = ("auto", "compiled", "fast", "plain")
-
-
-@functools.cache
-def _numba_available() -> bool:
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 def _real(value, name: str, lo: float) -> float:
