@@ -112,6 +112,26 @@ def test_census_transform_packs_the_bits(rng, radius, n_words):
     np.testing.assert_array_equal(bits, _census_bits_loop(grey, radius))
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("shape, D, radius", [((9, 23, 3), 7, 1), ((9, 23, 3), 7, 3), ((9, 23, 3), 7, 4),
+                                              ((5, 6, 1), 6, 3), ((1, 4, 3), 1, None), ((3, 1, 3), 1, None)])
+def test_compiled_census_and_ad_equal_numpy_to_the_bit(rng, monkeypatch, dtype, shape, D, radius):
+    """Radius 1, 3, 4: 8, 48 and 80 bits (one and two words); None: no census window fits, AD only."""
+    left, right = rng.random(shape).astype(dtype), rng.random(shape).astype(dtype)
+
+    def both():
+        out = [ref_cost._ad(left, right, D)]
+        if radius:
+            out += [ref_cost._census(left, right, D, radius), ref_cost.census_transform(left, radius=radius)]
+        return out
+
+    compiled = both()
+    monkeypatch.setattr(ref_cost, "_numba_available", lambda: False)
+    for got, want in zip(compiled, both(), strict=True):
+        assert got.dtype == want.dtype and got.dtype in (dtype, np.uint64)
+        np.testing.assert_array_equal(got, want)
+
+
 def test_popcount_table_agrees_with_numpy(rng):
     words = rng.integers(0, 2**63, (5, 7, 2), dtype=np.uint64) * np.uint64(2) + np.uint64(1)
     np.testing.assert_array_equal(ref_cost._popcount_table(words), np.bitwise_count(words))

@@ -3,7 +3,9 @@
 :func:`sgm` is the recursion of :func:`stereo_edu.ref.sgm.sgm`, written once
 more so that a compiler can keep the working set in registers and cache: all
 four forward paths in one pass from the top row down, the four backward ones
-in a pass from the bottom up, the two passes on two threads.  :func:`argmin_d`
+in a pass from the bottom up, the two passes on two threads.  :func:`census_cost`
+and :func:`ad_cost` fill the census and AD volumes row by row on all threads,
+with the arithmetic of their NumPy twins in the same order.  :func:`argmin_d`
 is winner-take-all for either view (:func:`stereo_edu.ref.disparity.wta`,
 :func:`~stereo_edu.ref.disparity.right_disparity`) in one pass over the
 volume, row by row on all threads.  The tests hold each equal to its NumPy
@@ -190,3 +192,86 @@ def argmin_d(cost, right):
                     b[i] = src[i]
                     a[i] = df
     return out
+
+
+_M1, _M2, _M4 = np.uint64(0x5555555555555555), np.uint64(0x3333333333333333), np.uint64(0x0F0F0F0F0F0F0F0F)
+_H01 = np.uint64(0x0101010101010101)
+_ONE, _TWO, _FOUR, _56 = np.uint64(1), np.uint64(2), np.uint64(4), np.uint64(56)
+
+
+@numba.njit(cache=True, nogil=True)
+def _popcount(v):
+    """Set bits of a uint64 (the SWAR count; LLVM turns it into one popcnt)."""
+    v = v - ((v >> _ONE) & _M1)
+    v = (v & _M2) + ((v >> _TWO) & _M2)
+    v = (v + (v >> _FOUR)) & _M4
+    return (v * _H01) >> _56
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def census_cost(words_left, words_right, out, n_bits):
+    """Fill ``out[d, y, x]`` (x >= d) with ``Hamming(left[y, x], right[y, x - d]) / n_bits``.
+
+    ``words_*`` (H, W, n_words) uint64 census strings; ``out`` (D, H, W), prefilled with the
+    invalid cost; ``n_bits`` a float.  The count divided in float64 and stored in a float32
+    ``out`` rounds as one float32 division would (53 >= 2 * 24 + 2 bits), so the result equals
+    NumPy's to the bit.
+    """
+    D, H, W = out.shape
+    n_words = words_left.shape[2]
+    for y in numba.prange(H):
+        wl, wr = words_left[y], words_right[y]
+        for d in range(D):
+            o = out[d, y, d:]
+            a, b = wl[d:], wr[: W - d]
+            for i in range(W - d):
+                count = np.uint64(0)
+                for k in range(n_words):
+                    count += _popcount(a[i, k] ^ b[i, k])
+                o[i] = np.float64(count) / n_bits
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def ad_cost(left_planes, right_planes, out, inv_channels):
+    """Fill ``out[d, y, x]`` (x >= d) with the mean over channels of ``|left - right(x - d)|``.
+
+    ``*_planes`` (C, H, W); the channels are added in order and the sum then scaled by
+    ``inv_channels``, as :func:`stereo_edu.ref.cost._ad` does, so the result equals it to the bit.
+    """
+    C, H, W = left_planes.shape
+    D = out.shape[0]
+    for y in numba.prange(H):
+        for d in range(D):
+            o = out[d, y, d:]
+            n = W - d
+            lp, rp = left_planes[0, y, d:], right_planes[0, y, :n]
+            for i in range(n):
+                o[i] = abs(lp[i] - rp[i])
+            for c in range(1, C):
+                lp, rp = left_planes[c, y, d:], right_planes[c, y, :n]
+                for i in range(n):
+                    o[i] += abs(lp[i] - rp[i])
+            for i in range(n):
+                o[i] *= inv_channels
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def census_words(padded, offsets, out):
+    """Fill ``out (H, W, n_words)`` (zeroed) with the census bits of the centre of ``padded``.
+
+    ``padded`` (H + 2r, W + 2r): the grey image with ``r`` rows and columns of +inf around it;
+    ``offsets`` (n_bits, 2): the window's (dy, dx), bit k of word k // 64 for offset k.  The
+    same comparisons as :func:`stereo_edu.ref.cost._census_words`, so the same bits.
+    """
+    H, W, _ = out.shape
+    r = (padded.shape[0] - H) // 2
+    for y in numba.prange(H):
+        centre = padded[r + y, r: r + W]
+        for k in range(offsets.shape[0]):
+            row = padded[r + y + offsets[k, 0], r + offsets[k, 1]: r + offsets[k, 1] + W]
+            bit = np.uint64(1) << np.uint64(k % 64)
+            word = k // 64
+            o = out[y]
+            for x in range(W):
+                if row[x] < centre[x]:
+                    o[x, word] |= bit

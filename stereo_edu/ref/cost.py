@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from .._checks import as_image, check_max_disp, check_pair, check_radius
+from ._numba import available as _numba_available
 
 __all__ = ["AD_INVALID", "INVALID", "ZNCC_EPS", "ad", "tad_grad", "census_transform", "census", "zncc",
            "ad_census", "feature_volume"]
@@ -103,6 +104,11 @@ def _ad(left: np.ndarray, right: np.ndarray, max_disp: int) -> np.ndarray:
     left_planes = np.ascontiguousarray(left.transpose(2, 0, 1))     # (C, H, W): rows stay contiguous
     right_planes = np.ascontiguousarray(right.transpose(2, 0, 1))
     cost = np.full((max_disp, H, W), AD_INVALID, dtype=dtype)
+    if _numba_available():                          # the same arithmetic, compiled (equal to the bit)
+        from ._compiled import ad_cost
+
+        ad_cost(left_planes, right_planes, cost, dtype(1 / C))
+        return cost
     scratch = np.empty((H, W), dtype=dtype)
     for d in range(max_disp):
         out, tmp = cost[d, :, d:], scratch[:, : W - d]              # (H, W - d)
@@ -257,6 +263,12 @@ def _census_words(grey: np.ndarray, radius: int) -> np.ndarray:
     (H, W), r = grey.shape, radius
     padded = np.pad(grey, r, constant_values=np.inf)     # (H + 2r, W + 2r): inf is never below the centre
     offsets = _window_offsets(r)
+    if _numba_available():                               # the same comparisons, compiled
+        from ._compiled import census_words
+
+        words = np.zeros((H, W, -(-len(offsets) // 64)), np.uint64)
+        census_words(padded, np.array(offsets, np.int64), words)
+        return words
     words = np.zeros((-(-len(offsets) // 64), H, W), np.uint64)           # (n_words, H, W)
     for k, (dy, dx) in enumerate(offsets):
         bit = (padded[r + dy: r + dy + H, r + dx: r + dx + W] < grey).astype(np.uint64)
@@ -338,6 +350,11 @@ def _census(left: np.ndarray, right: np.ndarray, max_disp: int, radius: int) -> 
     dtype = left.dtype.type
     n_bits = dtype(len(_window_offsets(radius)))
     cost = np.full((max_disp, H, W), INVALID, dtype=dtype)
+    if _numba_available():                          # the same arithmetic, compiled (equal to the bit)
+        from ._compiled import census_cost
+
+        census_cost(words_left, words_right, cost, float(n_bits))
+        return cost
     for d in range(max_disp):
         differ = _popcount(words_left[:, d:] ^ words_right[:, : W - d])    # (H, W - d, n_words) uint8
         np.divide(differ.sum(axis=2, dtype=np.uint16), n_bits, out=cost[d, :, d:])
