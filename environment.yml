@@ -12,6 +12,7 @@ dependencies:
   - scikit-image
   - pillow
   - tqdm
+  - numba
   - pytest
   - nbval
   - ruff
