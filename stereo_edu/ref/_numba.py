@@ -4,10 +4,6 @@ from __future__ import annotations
 
 import functools
 
-#: The ``impl`` values of the functions with a compiled fast path; ``"auto"`` is ``"compiled"``
-#: where :func:`available`, else the NumPy version.
-AUTO = "auto"
-
 
 @functools.cache
 def available() -> bool:
