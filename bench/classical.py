@@ -15,7 +15,7 @@ import argparse
 
 import cv2
 import numpy as np
-from _timing import median_seconds, once_seconds
+from _timing import median_seconds, once_seconds, paired_ratio
 
 import stereo_edu as se
 from stereo_edu.peers import opencv_sgbm
@@ -79,11 +79,10 @@ def main() -> None:
     cost, method, kwargs = BEST_CLASSICAL["cost"], BEST_CLASSICAL["method"], BEST_CLASSICAL["params"]
     best = lambda: se.match(s.left, s.right, s.max_disp, cost=cost, method=method, **kwargs)  # noqa: E731
     peer = lambda: fill_holes(opencv_sgbm(s.left, s.right, s.max_disp))                        # noqa: E731
-    t_best, t_peer = median_seconds(best, rep), median_seconds(peer, rep)
-    ratio = t_best / t_peer
+    ratio, t_best, t_peer = paired_ratio(best, peer, max(rep, 5))
     print(f"\nbest pipeline ({cost} + {method}, {kwargs}): {1e3 * t_best:.0f} ms; "
-          f"OpenCV SGBM + fill {1e3 * t_peer:.0f} ms: {ratio:.1f}x (target <= 5x) "
-          f"{'ok' if ratio <= 5 else 'MISSED'}")
+          f"OpenCV SGBM + fill {1e3 * t_peer:.0f} ms: {ratio:.1f}x, median of {max(rep, 5)} paired runs "
+          f"(target <= 5x) {'ok' if ratio <= 5 else 'MISSED'}")
 
 
 if __name__ == "__main__":

@@ -175,11 +175,14 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
 
 def select(volume: np.ndarray, *, subpixel: bool = False, lr_check: bool = False) -> np.ndarray:
     """Winner-take-all on an aggregated volume, with the volume-based refinements of :func:`match`."""
-    disp = ref_disparity.wta(volume)
+    if lr_check:
+        disp, disp_right = ref_disparity.wta_both_views(volume)      # one pass over the volume
+    else:
+        disp = ref_disparity.wta(volume)
     if subpixel:
         disp = ref_disparity.subpixel(volume, disp)
     if lr_check:
-        disp = ref_disparity.lr_check(disp, ref_disparity.right_disparity(volume))
+        disp = ref_disparity.lr_check(disp, disp_right)
     return disp
 
 

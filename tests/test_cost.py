@@ -115,21 +115,44 @@ def test_census_transform_packs_the_bits(rng, radius, n_words):
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("shape, D, radius", [((9, 23, 3), 7, 1), ((9, 23, 3), 7, 3), ((9, 23, 3), 7, 4),
                                               ((5, 6, 1), 6, 3), ((1, 4, 3), 1, None), ((3, 1, 3), 1, None)])
-def test_compiled_census_and_ad_equal_numpy_to_the_bit(rng, monkeypatch, dtype, shape, D, radius):
+def test_compiled_census_and_ad_equal_numpy_to_the_bit(rng, dtype, shape, D, radius):
     """Radius 1, 3, 4: 8, 48 and 80 bits (one and two words); None: no census window fits, AD only."""
     left, right = rng.random(shape).astype(dtype), rng.random(shape).astype(dtype)
 
-    def both():
-        out = [ref_cost._ad(left, right, D)]
+    def each(impl):
+        out = [ref_cost._ad(left, right, D, impl)]
         if radius:
-            out += [ref_cost._census(left, right, D, radius), ref_cost.census_transform(left, radius=radius)]
+            out += [ref_cost._census(left, right, D, radius, impl),
+                    ref_cost.census_transform(left, radius=radius, impl=impl),
+                    ref_cost.ad_census(left, right, D, radius=radius, impl=impl),
+                    ref_cost.ad_census(left, right, D, radius=radius, lambda_census=0.05, lambda_ad=2.0,
+                                       impl=impl)]
         return out
 
-    compiled = both()
-    monkeypatch.setattr(ref_cost, "_numba_available", lambda: False)
-    for got, want in zip(compiled, both(), strict=True):
-        assert got.dtype == want.dtype and got.dtype in (dtype, np.uint64)
+    for got, want in zip(each("compiled"), each("numpy"), strict=True):
+        assert got.dtype == want.dtype and got.dtype in (dtype, np.float32, np.uint64)
         np.testing.assert_array_equal(got, want)
+
+
+def test_compiled_ad_census_equals_numpy_on_motorcycle():
+    import stereo_edu as se
+
+    s = se.load_sample("motorcycle")
+    left, right = s.left[::2, ::2], s.right[::2, ::2]
+    np.testing.assert_array_equal(ref_cost.ad_census(left, right, 32, impl="compiled"),
+                                  ref_cost.ad_census(left, right, 32, impl="numpy"))
+
+
+def test_ad_census_holds_invalid_only_where_x_minus_d_is_outside():
+    """A census string that differs in every bit is a valid cost, not the invalid region's 1.0."""
+    left, right = np.full((3, 3), 1.0), np.zeros((3, 3))
+    left[1, 1] = right[1, 1] = 0.5                      # same grey (AD 0), neighbours on opposite sides
+    rho_census = 1 - np.exp(-1 / 0.3)                   # all 8 bits differ: the census cost is 1
+    want = rho_census / (rho_census + 1 - np.exp(-1 / 0.1))
+    for impl in ("compiled", "numpy"):
+        cost = ref_cost.ad_census(left, right, 2, radius=1, impl=impl)
+        assert cost[0, 1, 1] == pytest.approx(want, rel=1e-6) and want < 0.5
+        assert (cost[1, :, 0] == ref_cost.INVALID).all()
 
 
 def test_popcount_table_agrees_with_numpy(rng):

@@ -7,11 +7,13 @@ from stereo_edu.ref.cost import ad
 from stereo_edu.ref.disparity import (
     fill_holes,
     lr_check,
+    remove_speckles,
     right_disparity,
     soft_argmin,
     subpixel,
     weighted_median,
     wta,
+    wta_both_views,
 )
 
 nan = np.nan
@@ -159,6 +161,11 @@ def test_compiled_winner_take_all_equals_numpy_ties_included(rng, dtype, shape):
         got, want = f(cost, impl="compiled"), f(cost, impl="numpy")
         assert got.dtype == want.dtype == np.float32
         np.testing.assert_array_equal(got, want)
+    for got, want in zip(wta_both_views(cost), (wta(cost, impl="numpy"), right_disparity(cost, impl="numpy")),
+                         strict=True):
+        np.testing.assert_array_equal(got, want)
+    for got, want in zip(wta_both_views(cost, impl="numpy"), wta_both_views(cost), strict=True):
+        np.testing.assert_array_equal(got, want)
     strided = np.asarray(cost, np.float64).transpose(0, 2, 1)   # not C-contiguous
     np.testing.assert_array_equal(wta(strided), wta(strided, impl="numpy"))
 
@@ -250,13 +257,14 @@ def _devkit_by_loops(disp):
     return out
 
 
-def test_fill_holes_equals_the_devkit_loops(rng):
+@pytest.mark.parametrize("impl", ["compiled", "numpy"])
+def test_fill_holes_equals_the_devkit_loops(rng, impl):
     disp = rng.integers(0, 20, (9, 11)).astype(np.float64)
     disp[rng.random((9, 11)) < 0.5] = nan
     disp[[0, 1, 8]] = nan                                # empty rows at the top and bottom only
     want = _devkit_by_loops(disp)
     assert np.isfinite(want).all()
-    np.testing.assert_array_equal(fill_holes(disp), want)
+    np.testing.assert_array_equal(fill_holes(disp, impl=impl), want)
 
 
 def test_fill_holes_keeps_full_and_empty_maps(rng):
@@ -292,11 +300,12 @@ def _weighted_median_by_loops(disp, guide, radius, gamma_c, gamma_s):
     return out
 
 
-def test_weighted_median_matches_its_definition(rng):
+@pytest.mark.parametrize("impl", ["compiled", "numpy"])
+def test_weighted_median_matches_its_definition(rng, impl):
     disp = rng.integers(0, 6, (7, 9)).astype(np.float32)
     disp[rng.random((7, 9)) < 0.2] = nan
     guide = rng.random((7, 9, 3)).astype(np.float32)
-    got = weighted_median(disp, guide, radius=2, gamma_c=0.3, gamma_s=2.0)
+    got = weighted_median(disp, guide, radius=2, gamma_c=0.3, gamma_s=2.0, impl=impl)
     np.testing.assert_array_equal(got, _weighted_median_by_loops(disp, guide, 2, 0.3, 2.0))
 
 
@@ -356,7 +365,8 @@ def test_weighted_median_bad_inputs(kwargs, match):
 
 # ---- remove_speckles (added with the pipeline) -----------------------------------------------
 
-def test_remove_speckles_equals_opencv_filter_speckles(rng):
+@pytest.mark.parametrize("impl", ["compiled", "numpy"])
+def test_remove_speckles_equals_opencv_filter_speckles(rng, impl):
     import cv2
 
     from stereo_edu.ref.disparity import remove_speckles
@@ -368,7 +378,7 @@ def test_remove_speckles_equals_opencv_filter_speckles(rng):
         disp[rng.random(disp.shape) < 0.05] = np.nan
         raw = np.where(np.isnan(disp), -16, np.round(disp * 16)).astype(np.int16)   # OpenCV's 1/16 px
         cv2.filterSpeckles(raw, -16, 12, 16)
-        ours = remove_speckles(disp, max_size=12, max_diff=1.0)
+        ours = remove_speckles(disp, max_size=12, max_diff=1.0, impl=impl)
         np.testing.assert_array_equal(np.isnan(ours), raw == -16)
         np.testing.assert_array_equal(ours[~np.isnan(ours)], disp[~np.isnan(ours)])
 
@@ -385,3 +395,53 @@ def test_remove_speckles_options():
         remove_speckles(disp, max_size=-1)
     with pytest.raises(ValueError, match="max_diff must be a finite real number >= 0"):
         remove_speckles(disp, max_diff=-1.0)
+
+
+# compiled refinements ----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("shape", [(13, 17), (1, 9), (9, 1), (1, 1)])
+@pytest.mark.parametrize("holes", [0.0, 0.3, 0.9, 1.0])
+def test_compiled_refinements_equal_numpy(rng, dtype, shape, holes):
+    """Speckles, filling and the weighted median: the compiled loops give the NumPy maps exactly."""
+    disp = (rng.integers(0, 8, shape) * 0.5).astype(dtype)        # coarse: patches and ties
+    disp[rng.random(shape) < holes] = nan
+    guide = rng.integers(0, 256, shape + (3,), dtype=np.uint8)
+    steps = [lambda d, impl: remove_speckles(d, max_size=3, max_diff=0.5, impl=impl),
+             lambda d, impl: fill_holes(d, impl=impl),
+             lambda d, impl: weighted_median(d, guide, radius=2, mask=np.isnan(disp), impl=impl),
+             lambda d, impl: weighted_median(d, guide, radius=3, gamma_c=0.05, step=0.5, impl=impl)]
+    for step in steps:
+        got, want = step(disp, "compiled"), step(disp, "numpy")
+        assert got.dtype == want.dtype == dtype
+        np.testing.assert_array_equal(got, want)
+
+
+def test_compiled_refinements_equal_numpy_on_a_real_map():
+    """The pipeline's map of Motorcycle (SGM, LR check: 12 % holes), speckles to median."""
+    import stereo_edu as se
+    from stereo_edu.ref.sgm import sgm
+
+    s = se.load_sample("motorcycle")
+    left = s.left[::2, ::2]
+    volume = sgm(ad(left, s.right[::2, ::2], 32), paths=4)
+    disp = lr_check(wta(volume), right_disparity(volume))
+    for impl in ("compiled", "numpy"):
+        speckled = remove_speckles(disp, max_size=50, impl=impl)
+        filled = fill_holes(speckled, impl=impl)
+        maps = [speckled, filled, weighted_median(filled, left, mask=np.isnan(speckled), impl=impl)]
+        if impl == "compiled":
+            compiled = maps
+    assert 0.02 < np.isnan(compiled[0]).mean() < 0.5
+    for got, want in zip(compiled, maps, strict=True):
+        np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("call", [lambda impl: fill_holes(np.zeros((2, 3)), impl=impl),
+                                  lambda impl: remove_speckles(np.zeros((2, 3)), impl=impl),
+                                  lambda impl: weighted_median(np.zeros((2, 3)), np.zeros((2, 3)),
+                                                               impl=impl)])
+def test_refinement_impl_is_checked(call):
+    with pytest.raises(ValueError, match="impl must be one of 'auto', 'compiled', 'numpy', got 'gpu'"):
+        call("gpu")
+

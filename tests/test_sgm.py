@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from stereo_edu.ref import _numba
 from stereo_edu.ref import sgm as sgm_module
 from stereo_edu.ref.cost import ad
 from stereo_edu.ref.disparity import wta
@@ -85,10 +86,16 @@ def test_auto_is_compiled_with_numba_and_fast_without(rng, monkeypatch):
     monkeypatch.setattr(sgm_module, "_sgm_fast", lambda *a: calls.append(1) or real(*a))
     auto = sgm(cost)
     assert not calls                                        # numba is a dependency: compiled
-    monkeypatch.setattr(sgm_module, "_numba_available", lambda: False)         # as without numba
+    monkeypatch.setattr(_numba, "available", lambda: False)                   # as without numba
     np.testing.assert_allclose(sgm(cost), auto, rtol=1e-5, atol=1e-6)
     assert calls == [1]
 
+
+
+def test_compiled_without_numba_says_so_and_names_the_numpy_version(monkeypatch):
+    monkeypatch.setattr(_numba, "available", lambda: False)
+    with pytest.raises(ModuleNotFoundError, match="needs Numba .* impl='fast' runs without it"):
+        sgm(np.zeros((2, 3, 4), np.float32), impl="compiled")
 
 def test_compiled_reads_a_non_contiguous_volume(rng):
     cost = rng.random((5, 12, 9)).transpose(0, 2, 1)         # (5, 9, 12), not C-contiguous

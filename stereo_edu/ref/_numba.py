@@ -1,8 +1,17 @@
-"""Whether the compiled fast paths of :mod:`stereo_edu.ref` can run: Numba imports here."""
+"""Which implementation a stage with a compiled twin runs: its ``impl`` argument, resolved here.
+
+Every stage of :mod:`stereo_edu.ref` that has a compiled twin (:mod:`stereo_edu.ref._compiled`)
+takes ``impl``: ``"numpy"`` (or, for SGM, one of its two NumPy versions) is the teaching code,
+``"compiled"`` the Numba loop the tests hold equal to it, and ``"auto"``, the default, is
+``"compiled"`` where Numba imports and the NumPy version elsewhere.
+"""
 
 from __future__ import annotations
 
 import functools
+
+#: The ``impl`` values of a stage with one NumPy version.
+IMPLS = ("auto", "compiled", "numpy")
 
 
 @functools.cache
@@ -13,3 +22,15 @@ def available() -> bool:
     except ImportError:
         return False
     return True
+
+
+def resolve(impl, known: tuple[str, ...] = IMPLS, fallback: str = "numpy") -> str:
+    """``impl`` checked against ``known``, with ``"auto"`` replaced by ``"compiled"`` or ``fallback``."""
+    if not isinstance(impl, str) or impl not in known:
+        raise ValueError(f"impl must be one of {', '.join(map(repr, known))}, got {impl!r}")
+    if impl == "auto":
+        return "compiled" if available() else fallback
+    if impl == "compiled" and not available():
+        raise ModuleNotFoundError("impl='compiled' needs Numba (pip install numba); "
+                                  f"impl={fallback!r} runs without it")
+    return impl

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from .._checks import as_image, check_max_disp, check_pair, check_radius
-from ._numba import available as _numba_available
+from ._numba import resolve
 
 __all__ = ["AD_INVALID", "INVALID", "ZNCC_EPS", "ad", "tad_grad", "census_transform", "census", "zncc",
            "ad_census", "feature_volume"]
@@ -51,7 +51,7 @@ def _grey(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(image.mean(axis=2, dtype=image.dtype))
 
 
-def ad(left: np.ndarray, right: np.ndarray, max_disp: int) -> np.ndarray:
+def ad(left: np.ndarray, right: np.ndarray, max_disp: int, *, impl: str = "auto") -> np.ndarray:
     """Absolute-difference cost, averaged over the colour channels.
 
     Parameters
@@ -60,6 +60,9 @@ def ad(left: np.ndarray, right: np.ndarray, max_disp: int) -> np.ndarray:
         Rectified pair, uint8 or float in [0, 1]; the left image is the reference.
     max_disp : int
         Number of disparity hypotheses ``0 .. max_disp - 1``.
+    impl : {"auto", "compiled", "numpy"}
+        The NumPy loop below, or the same arithmetic compiled (equal to the bit); ``"auto"``
+        is compiled where Numba is installed.
 
     Returns
     -------
@@ -89,10 +92,10 @@ def ad(left: np.ndarray, right: np.ndarray, max_disp: int) -> np.ndarray:
     array([1., 1.], dtype=float32)
     """
     left, right = check_pair(left, right)
-    return _ad(left, right, max_disp)
+    return _ad(left, right, max_disp, impl)
 
 
-def _ad(left: np.ndarray, right: np.ndarray, max_disp: int) -> np.ndarray:
+def _ad(left: np.ndarray, right: np.ndarray, max_disp: int, impl: str = "auto") -> np.ndarray:
     """:func:`ad` of a checked pair ``(H, W, C)`` in [0, 1], computed and returned in the pair's dtype.
 
     :func:`ad` passes float32; :func:`stereo_edu.ref.model.forward` passes a float64 pair as it
@@ -104,8 +107,8 @@ def _ad(left: np.ndarray, right: np.ndarray, max_disp: int) -> np.ndarray:
     left_planes = np.ascontiguousarray(left.transpose(2, 0, 1))     # (C, H, W): rows stay contiguous
     right_planes = np.ascontiguousarray(right.transpose(2, 0, 1))
     cost = np.full((max_disp, H, W), AD_INVALID, dtype=dtype)
-    if _numba_available():                          # the same arithmetic, compiled (equal to the bit)
-        from ._compiled import ad_cost
+    if resolve(impl) == "compiled":                 # the same arithmetic, compiled (equal to the bit)
+        from ._compiled.cost import ad_cost
 
         ad_cost(left_planes, right_planes, cost, dtype(1 / C))
         return cost
@@ -215,7 +218,7 @@ def _window_offsets(radius: int) -> list[tuple[int, int]]:
     return [(dy, dx) for dy in span for dx in span if (dy, dx) != (0, 0)]
 
 
-def census_transform(image: np.ndarray, *, radius: int = 3) -> np.ndarray:
+def census_transform(image: np.ndarray, *, radius: int = 3, impl: str = "auto") -> np.ndarray:
     """Census bit string of every pixel, packed into 64-bit words.
 
     Parameters
@@ -224,6 +227,9 @@ def census_transform(image: np.ndarray, *, radius: int = 3) -> np.ndarray:
         uint8 or float in [0, 1]; the transform works on the grey image.
     radius : int
         Window radius r: a (2r+1) x (2r+1) window, ``n_bits = (2r+1)^2 - 1``.
+    impl : {"auto", "compiled", "numpy"}
+        A loop over the window's offsets, each a whole-image NumPy comparison, or the same
+        comparisons compiled; ``"auto"`` is compiled where Numba is installed.
 
     Returns
     -------
@@ -255,16 +261,16 @@ def census_transform(image: np.ndarray, *, radius: int = 3) -> np.ndarray:
     image = as_image(image)
     H, W, _ = image.shape
     radius = check_radius(radius, (H, W))
-    return _census_words(_grey(image), radius)
+    return _census_words(_grey(image), radius, impl)
 
 
-def _census_words(grey: np.ndarray, radius: int) -> np.ndarray:
+def _census_words(grey: np.ndarray, radius: int, impl: str = "auto") -> np.ndarray:
     """:func:`census_transform` of a grey image ``(H, W)`` of any float dtype, radius checked."""
     (H, W), r = grey.shape, radius
     padded = np.pad(grey, r, constant_values=np.inf)     # (H + 2r, W + 2r): inf is never below the centre
     offsets = _window_offsets(r)
-    if _numba_available():                               # the same comparisons, compiled
-        from ._compiled import census_words
+    if resolve(impl) == "compiled":                      # the same comparisons, compiled
+        from ._compiled.cost import census_words
 
         words = np.zeros((H, W, -(-len(offsets) // 64)), np.uint64)
         census_words(padded, np.array(offsets, np.int64), words)
@@ -289,7 +295,8 @@ def _popcount_table(words: np.ndarray) -> np.ndarray:
 _popcount = getattr(np, "bitwise_count", _popcount_table)
 
 
-def census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int = 3) -> np.ndarray:
+def census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int = 3,
+           impl: str = "auto") -> np.ndarray:
     """Census cost: Hamming distance of the census bit strings, per bit.
 
     Parameters
@@ -300,6 +307,8 @@ def census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int = 
         Number of disparity hypotheses ``0 .. max_disp - 1``.
     radius : int
         Census window radius r, ``1 <= r < min(H, W)``; ``n_bits = (2r+1)^2 - 1``.
+    impl : {"auto", "compiled", "numpy"}
+        As :func:`census_transform`, for the transform and the Hamming distances.
 
     Returns
     -------
@@ -333,10 +342,11 @@ def census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int = 
     array([0.5  , 0.375, 0.   , 0.5  ], dtype=float32)
     """
     left, right = check_pair(left, right)
-    return _census(left, right, max_disp, radius)
+    return _census(left, right, max_disp, radius, impl)
 
 
-def _census(left: np.ndarray, right: np.ndarray, max_disp: int, radius: int) -> np.ndarray:
+def _census(left: np.ndarray, right: np.ndarray, max_disp: int, radius: int,
+            impl: str = "auto") -> np.ndarray:
     """:func:`census` of a checked pair ``(H, W, C)``: grey image and cost in the pair's dtype.
 
     :func:`census` passes float32; :func:`stereo_edu.ref.model.forward` passes a float64 pair as
@@ -345,13 +355,13 @@ def _census(left: np.ndarray, right: np.ndarray, max_disp: int, radius: int) -> 
     H, W, _ = left.shape
     max_disp = check_max_disp(max_disp, W)
     radius = check_radius(radius, (H, W))
-    words_left = _census_words(_grey(left), radius)                        # (H, W, n_words)
-    words_right = _census_words(_grey(right), radius)
+    words_left = _census_words(_grey(left), radius, impl)                  # (H, W, n_words)
+    words_right = _census_words(_grey(right), radius, impl)
     dtype = left.dtype.type
     n_bits = dtype(len(_window_offsets(radius)))
     cost = np.full((max_disp, H, W), INVALID, dtype=dtype)
-    if _numba_available():                          # the same arithmetic, compiled (equal to the bit)
-        from ._compiled import census_cost
+    if resolve(impl) == "compiled":                 # the same arithmetic, compiled (equal to the bit)
+        from ._compiled.cost import census_cost
 
         census_cost(words_left, words_right, cost, float(n_bits))
         return cost
@@ -450,7 +460,7 @@ def zncc(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int = 3)
 
 
 def ad_census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int = 3,
-              lambda_census: float = 0.3, lambda_ad: float = 0.1) -> np.ndarray:
+              lambda_census: float = 0.3, lambda_ad: float = 0.1, impl: str = "auto") -> np.ndarray:
     """AD-Census: census and absolute difference, each passed through a robust ``1 - exp(-c / lambda)``.
 
     Parameters
@@ -463,6 +473,10 @@ def ad_census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int
         Census window ``(2 radius + 1)^2``.
     lambda_census, lambda_ad : float
         Scales of the two terms, on the [0, 1] scales of :func:`census` and :func:`ad`.
+    impl : {"auto", "compiled", "numpy"}
+        ``"numpy"``: the two volumes, then whole-volume NumPy steps; ``"compiled"``: both
+        terms in one pass over the volume and the sum in another (the same result to the
+        bit, about 2.5x faster on Motorcycle); ``"auto"``: compiled where Numba is installed.
 
     Returns
     -------
@@ -496,19 +510,61 @@ def ad_census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int
     """
     lambda_census = _check_number(lambda_census, "lambda_census", 0)
     lambda_ad = _check_number(lambda_ad, "lambda_ad", 0)
-    c = census(left, right, max_disp, radius=radius)
-    a = ad(left, right, max_disp)
-    invalid = c == INVALID
-    # rho(c) + rho(a), in place: c <- 1 - exp(-c / lc), a <- 1 - exp(-a / la)
-    for vol, lam in ((c, lambda_census), (a, lambda_ad)):
-        vol *= np.float32(-1 / lam)
-        np.exp(vol, out=vol)
-        np.subtract(np.float32(1), vol, out=vol)
+    left, right = check_pair(left, right)
+    H, W, C = left.shape
+    max_disp = check_max_disp(max_disp, W)
+    radius = check_radius(radius, (H, W))
+    scale = np.float32(1 / ((1 - np.exp(-1 / lambda_census)) + (1 - np.exp(-1 / lambda_ad))))
+    if resolve(impl) == "compiled":
+        return _ad_census_compiled(left, right, max_disp, radius, lambda_census, lambda_ad, scale)
+    c = _census(left, right, max_disp, radius, "numpy")
+    a = _ad(left, right, max_disp, "numpy")
+    _rho(c, lambda_census)
+    _rho(a, lambda_ad)
     c += a
-    c *= np.float32(1 / ((1 - np.exp(-1 / lambda_census)) + (1 - np.exp(-1 / lambda_ad))))
+    c *= scale
     np.minimum(c, np.float32(1), out=c)
-    c[invalid] = INVALID
+    for d in range(1, max_disp):
+        c[d, :, :d] = INVALID
     return c
+
+
+def _rho(cost: np.ndarray, lam: float) -> None:
+    """``cost <- 1 - exp(-cost / lam)`` in place, float32."""
+    cost *= np.float32(-1 / lam)
+    np.exp(cost, out=cost)
+    np.subtract(np.float32(1), cost, out=cost)
+
+
+def _ad_census_compiled(left, right, max_disp, radius, lambda_census, lambda_ad, scale) -> np.ndarray:
+    """:func:`ad_census` by two compiled passes around NumPy's ``exp``, equal to the NumPy path to the bit.
+
+    The census term takes one of ``n_bits + 1`` values, so ``rho`` of each is looked up from
+    a table that NumPy computes; the AD term's exponent is written by the first pass, NumPy's
+    ``exp`` (whose rounding a compiled ``exp`` would not reproduce) runs over it in place,
+    and the second pass sums, scales and clips.  Blocks of rows at a time, so that the AD
+    term lives in one small buffer that stays in cache instead of a second volume.
+    """
+    from ._compiled.cost import ad_census_first, ad_census_second
+
+    H, W, C = left.shape
+    words = [_census_words(_grey(image), radius, "compiled") for image in (left, right)]
+    n_bits = len(_window_offsets(radius))
+    rho_census = (np.arange(n_bits + 1) / float(n_bits)).astype(np.float32)   # as census() rounds
+    _rho(rho_census, lambda_census)
+    planes = [np.ascontiguousarray(image.transpose(2, 0, 1)) for image in (left, right)]
+    cost = np.empty((max_disp, H, W), np.float32)
+    rows = max(1, min(H, 2**20 // (max_disp * W)))                  # a block of about 4 MiB
+    block = np.empty((max_disp, rows, W), np.float32)
+    ad_factor = np.float32(-1 / lambda_ad)
+    for y0 in range(0, H, rows):
+        exponent = block[:, : min(rows, H - y0)]
+        if exponent.shape[1] < rows:
+            exponent = np.ascontiguousarray(exponent)
+        ad_census_first(*words, *planes, rho_census, np.float32(1 / C), ad_factor, cost, exponent, y0)
+        np.exp(exponent, out=exponent)
+        ad_census_second(cost, exponent, scale, np.float32(INVALID), y0)
+    return cost
 
 
 # The deep pipeline's cost stage, the shift-and-concatenate feature volume, lives in volume.py.

@@ -6,7 +6,7 @@ are summed.  The fast implementation steps through each path one whole line
 at a time, in a layout where that line is a block of contiguous rows, and
 writes into preallocated buffers; ``impl="plain"`` is the same recursion
 written for reading; ``impl="compiled"`` runs it as a Numba loop
-(:mod:`stereo_edu.ref._compiled`, 2.5-3.5x faster than the fast NumPy
+(:mod:`stereo_edu.ref._compiled.sgm`, 2.5-3.5x faster than the fast NumPy
 layout here); the tests hold the three equal.
 """
 
@@ -17,7 +17,7 @@ import numbers
 import numpy as np
 
 from .._checks import as_image, check_volume
-from ._numba import available as _numba_available
+from ._numba import resolve
 
 __all__ = ["sgm", "DIRECTIONS_4", "DIRECTIONS_8", "DEFAULT_P1", "DEFAULT_P2"]
 
@@ -223,10 +223,7 @@ def sgm(cost: np.ndarray, left: np.ndarray | None = None, right: np.ndarray | No
     p1 = _real(p1, "p1", 0.0)
     p2 = _real(p2, "p2", p1)
     dirs = _directions(paths)
-    if impl not in IMPLS:
-        raise ValueError(f"impl must be one of {', '.join(map(repr, IMPLS))}, got {impl!r}")
-    if impl == "auto":
-        impl = "compiled" if _numba_available() else "fast"
+    impl = resolve(impl, IMPLS, fallback="fast")
     p2maps = {None: p2}
     if adaptive_p2:
         if left is None:
@@ -235,12 +232,12 @@ def sgm(cost: np.ndarray, left: np.ndarray | None = None, right: np.ndarray | No
         if left.shape[:2] != (H, W):
             raise ValueError(f"left has size {left.shape[:2]} but cost has (H, W) = {(H, W)}")
         p2maps.update({r: m.astype(cost.dtype) for r, m in _p2_maps(left, dirs, p1, p2, H, W).items()})
+    if impl == "compiled":
+        from ._compiled import sgm as _compiled
+
+        return _compiled.sgm(cost, dirs, p1, p2maps)                # divided by len(dirs) there
     if impl == "plain":
         total = sum(_path_plain(cost, r, p1, p2maps.get(r, p2)) for r in dirs)
-    elif impl == "compiled":
-        from . import _compiled
-
-        total = _compiled.sgm(cost, dirs, p1, p2maps)
     else:
         total = _sgm_fast(cost, dirs, p1, p2maps)
     total *= cost.dtype.type(1 / len(dirs))

@@ -1,0 +1,145 @@
+"""The census and AD volumes of :mod:`stereo_edu.ref.cost`, compiled.
+
+Row by row on all threads, with the arithmetic of the NumPy twins in the same
+order, so that the results are equal to the bit.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+_M1, _M2, _M4 = np.uint64(0x5555555555555555), np.uint64(0x3333333333333333), np.uint64(0x0F0F0F0F0F0F0F0F)
+_H01 = np.uint64(0x0101010101010101)
+_ONE, _TWO, _FOUR, _56 = np.uint64(1), np.uint64(2), np.uint64(4), np.uint64(56)
+
+
+@numba.njit(cache=True, nogil=True)
+def _popcount(v):
+    """Set bits of a uint64 (the SWAR count; LLVM turns it into one popcnt)."""
+    v = v - ((v >> _ONE) & _M1)
+    v = (v & _M2) + ((v >> _TWO) & _M2)
+    v = (v + (v >> _FOUR)) & _M4
+    return (v * _H01) >> _56
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def census_cost(words_left, words_right, out, n_bits):
+    """Fill ``out[d, y, x]`` (x >= d) with ``Hamming(left[y, x], right[y, x - d]) / n_bits``.
+
+    ``words_*`` (H, W, n_words) uint64 census strings; ``out`` (D, H, W), prefilled with the
+    invalid cost; ``n_bits`` a float.  The count divided in float64 and stored in a float32
+    ``out`` rounds as one float32 division would (53 >= 2 * 24 + 2 bits), so the result equals
+    NumPy's to the bit.
+    """
+    D, H, W = out.shape
+    n_words = words_left.shape[2]
+    for y in numba.prange(H):
+        wl, wr = words_left[y], words_right[y]
+        for d in range(D):
+            o = out[d, y, d:]
+            a, b = wl[d:], wr[: W - d]
+            for i in range(W - d):
+                count = np.uint64(0)
+                for k in range(n_words):
+                    count += _popcount(a[i, k] ^ b[i, k])
+                o[i] = np.float64(count) / n_bits
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def ad_cost(left_planes, right_planes, out, inv_channels):
+    """Fill ``out[d, y, x]`` (x >= d) with the mean over channels of ``|left - right(x - d)|``.
+
+    ``*_planes`` (C, H, W); the channels are added in order and the sum then scaled by
+    ``inv_channels``, as :func:`stereo_edu.ref.cost._ad` does, so the result equals it to the bit.
+    """
+    C, H, W = left_planes.shape
+    D = out.shape[0]
+    for y in numba.prange(H):
+        for d in range(D):
+            o = out[d, y, d:]
+            n = W - d
+            lp, rp = left_planes[0, y, d:], right_planes[0, y, :n]
+            for i in range(n):
+                o[i] = abs(lp[i] - rp[i])
+            for c in range(1, C):
+                lp, rp = left_planes[c, y, d:], right_planes[c, y, :n]
+                for i in range(n):
+                    o[i] += abs(lp[i] - rp[i])
+            for i in range(n):
+                o[i] *= inv_channels
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def census_words(padded, offsets, out):
+    """Fill ``out (H, W, n_words)`` (zeroed) with the census bits of the centre of ``padded``.
+
+    ``padded`` (H + 2r, W + 2r): the grey image with ``r`` rows and columns of +inf around it;
+    ``offsets`` (n_bits, 2): the window's (dy, dx), bit k of word k // 64 for offset k.  The
+    same comparisons as :func:`stereo_edu.ref.cost._census_words`, so the same bits.
+    """
+    H, W, _ = out.shape
+    r = (padded.shape[0] - H) // 2
+    for y in numba.prange(H):
+        centre = padded[r + y, r: r + W]
+        for k in range(offsets.shape[0]):
+            row = padded[r + y + offsets[k, 0], r + offsets[k, 1]: r + offsets[k, 1] + W]
+            bit = np.uint64(1) << np.uint64(k % 64)
+            word = k // 64
+            o = out[y]
+            for x in range(W):
+                if row[x] < centre[x]:
+                    o[x, word] |= bit
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def ad_census_first(words_left, words_right, left_planes, right_planes, rho_census, inv_channels,
+                    ad_factor, cost, exponent, y0):
+    """Rows ``y0 .. y0 + n - 1`` of the (D, H, W) ``cost`` for an (D, n, W) ``exponent`` block.
+
+    For x >= d: ``cost`` <- the census term ``rho_census[Hamming]``, ``exponent`` <- the AD
+    term's ``-AD / lambda_AD`` (``mean_c |left - right(x - d)| * ad_factor``, in the order of
+    :func:`ad_cost`); for x < d both hold 0.
+    """
+    D, H, W = cost.shape
+    C = left_planes.shape[0]
+    n_words = words_left.shape[2]
+    for r in numba.prange(exponent.shape[1]):
+        y = y0 + r
+        wl, wr = words_left[y], words_right[y]
+        for d in range(D):
+            c, e = cost[d, y], exponent[d, r]
+            for i in range(d):
+                c[i] = 0
+                e[i] = 0
+            co, eo = c[d:], e[d:]
+            a, b = wl[d:], wr[: W - d]
+            for i in range(W - d):
+                count = np.uint64(0)
+                for k in range(n_words):
+                    count += _popcount(a[i, k] ^ b[i, k])
+                co[i] = rho_census[count]
+            lp, rp = left_planes[0, y, d:], right_planes[0, y, : W - d]
+            for i in range(W - d):
+                eo[i] = abs(lp[i] - rp[i])
+            for ch in range(1, C):
+                lp, rp = left_planes[ch, y, d:], right_planes[ch, y, : W - d]
+                for i in range(W - d):
+                    eo[i] += abs(lp[i] - rp[i])
+            for i in range(W - d):
+                eo[i] = (eo[i] * inv_channels) * ad_factor
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def ad_census_second(cost, exp_ad, scale, invalid, y0):
+    """Rows ``y0 ..`` of ``cost`` <- ``min((cost + (1 - exp_ad)) * scale, 1)`` for x >= d, ``invalid``
+    for x < d; ``exp_ad`` the (D, n, W) block of those rows."""
+    D, H, W = cost.shape
+    one = np.float32(1)
+    for r in numba.prange(exp_ad.shape[1]):
+        for d in range(D):
+            c, e = cost[d, y0 + r], exp_ad[d, r]
+            for i in range(d):
+                c[i] = invalid
+            for i in range(d, W):
+                c[i] = min((c[i] + (one - e[i])) * scale, one)

@@ -1,0 +1,139 @@
+"""Winner-take-all and the map refinements of :mod:`stereo_edu.ref.disparity`, compiled."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def argmin_d(cost, left, right):
+    """(H, W) float32 maps, (0, 0) where not asked for: ``argmin_d cost[d, y, x]`` (``left``), and
+    ``argmin_d cost[d, y, x' + d]`` over ``x' + d < W`` (``right``); ties go to the smallest d,
+    as ``np.argmin`` and the NumPy twins.  Both views from one read of each row of the volume.
+    """
+    D, H, W = cost.shape
+    out_left = np.zeros((H, W) if left else (0, 0), np.float32)
+    out_right = np.zeros((H, W) if right else (0, 0), np.float32)
+    for y in numba.prange(H):
+        best_left, best_right = cost[0, y].copy(), cost[0, y].copy()
+        for d in range(1, D):
+            df = np.float32(d)
+            if left:
+                src, b, a = cost[d, y], best_left, out_left[y]
+                for i in range(W):
+                    if src[i] < b[i]:
+                        b[i] = src[i]
+                        a[i] = df
+            if right:
+                src, b, a = cost[d, y, d:], best_right[: W - d], out_right[y, : W - d]
+                for i in range(W - d):
+                    if src[i] < b[i]:
+                        b[i] = src[i]
+                        a[i] = df
+    return out_left, out_right
+
+
+@numba.njit(cache=True, nogil=True)
+def speckles(disp, max_size, max_diff):
+    """(H, W) bool: the known pixels of ``disp`` whose 4-connected patch has at most ``max_size`` pixels.
+
+    Neighbours are connected where both are known (finite) and differ by at most ``max_diff``,
+    the graph of :func:`stereo_edu.ref.refine.remove_speckles`; each patch is found by a
+    breadth-first flood fill whose queue is one array of pixel indices.
+    """
+    H, W = disp.shape
+    seen = np.zeros((H, W), np.bool_)
+    drop = np.zeros((H, W), np.bool_)
+    queue = np.empty(H * W, np.int64)
+    for y0 in range(H):
+        for x0 in range(W):
+            if seen[y0, x0] or not np.isfinite(disp[y0, x0]):
+                continue
+            seen[y0, x0] = True
+            queue[0] = y0 * W + x0
+            head, tail = 0, 1
+            while head < tail:
+                y, x = divmod(queue[head], W)
+                head += 1
+                v = disp[y, x]
+                for ny, nx in ((y - 1, x), (y + 1, x), (y, x - 1), (y, x + 1)):
+                    if 0 <= ny < H and 0 <= nx < W and not seen[ny, nx]:
+                        u = disp[ny, nx]
+                        if np.isfinite(u) and abs(u - v) <= max_diff:
+                            seen[ny, nx] = True
+                            queue[tail] = ny * W + nx
+                            tail += 1
+            if tail <= max_size:
+                for k in range(tail):
+                    y, x = divmod(queue[k], W)
+                    drop[y, x] = True
+    return drop
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def fill_lines(disp, known):
+    """Each row of (H, W) ``disp`` filled where not ``known`` (a copy), as ``refine._fill_lines``:
+    an interior run takes the smaller of its two known neighbours, a border run the nearest
+    known value; a row without a known pixel becomes all NaN.
+    """
+    H, W = disp.shape
+    out = np.empty_like(disp)
+    for y in numba.prange(H):
+        row, ok, o = disp[y], known[y], out[y]
+        last = -1
+        for x in range(W):
+            if ok[x]:
+                o[x] = row[x]
+                fill = row[x] if last < 0 else min(row[last], row[x])
+                for k in range(last + 1, x):
+                    o[k] = fill
+                last = x
+        end = np.nan if last < 0 else row[last]
+        for k in range(last + 1, W):
+            o[k] = end
+    return out
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def weighted_median(bins, planes, ty, tx, r, spatial, colour_factor, n_bins):
+    """(n,) int64: the weighted-median bin of each pixel ``(ty, tx)``, -1 where no pixel votes.
+
+    ``bins`` (H + 2r, W + 2r) the disparity bins padded with -1 (no vote), ``planes`` (C, H + 2r,
+    W + 2r) the guide padded with 0, ``spatial`` (2r + 1, 2r + 1) float32 the spatial weights,
+    ``colour_factor`` ``-1 / gamma_c^2``.  The votes of the window are added into the histogram
+    offset by offset, row by row, as :func:`stereo_edu.ref.refine._weighted_histogram` adds
+    them; ``exp`` is the compiler's, not NumPy's, so a weight may differ in its last bit.
+    """
+    n = ty.size
+    C = planes.shape[0]
+    k = 2 * r + 1
+    chunk = 256
+    out = np.empty(n, np.int64)
+    for c0 in numba.prange((n + chunk - 1) // chunk):
+        hist = np.empty(n_bins, np.float32)
+        for i in range(c0 * chunk, min(n, (c0 + 1) * chunk)):
+            y, x = ty[i], tx[i]                           # the window's corner in the padded arrays
+            hist[:] = 0
+            for oy in range(k):
+                b_row = bins[y + oy, x: x + k]
+                for ox in range(k):
+                    b = b_row[ox]
+                    if b < 0:
+                        continue
+                    dist = np.float32(0)
+                    for c in range(C):
+                        t = planes[c, y + oy, x + ox] - planes[c, y + r, x + r]
+                        dist += t * t
+                    hist[b] += np.exp(dist * colour_factor) * spatial[oy, ox]
+            total = np.float32(0)
+            for b in range(n_bins):
+                total += hist[b]
+            half, cum, out[i] = total / np.float32(2), np.float32(0), -1
+            if total > 0:
+                for b in range(n_bins):
+                    cum += hist[b]
+                    if cum >= half:
+                        out[i] = b
+                        break
+    return out

@@ -1,0 +1,178 @@
+"""SGM's recursion (:func:`stereo_edu.ref.sgm.sgm`), compiled.
+
+Written once more so that a compiler can keep the working set in registers and
+cache: all four forward paths in one pass from the top row down, the four
+backward ones in a pass from the bottom up, the two passes on two threads.
+Each SGM step depends on the previous pixel of its path, so NumPy must loop in
+Python over the scanline positions and pass the volume through memory ten
+times per step; compiled, the paths that enter a row from the previous one
+update it one disparity plane at a time, vectorised over x, and the horizontal
+path runs eight rows side by side, one per vector lane.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+#: Order of the eight SGM directions (dy, dx) in the ``p2`` stack the kernels take:
+#: the forward pass (top row first) runs the first four, the backward pass the others.
+ORDER = ((0, 1), (1, -1), (1, 0), (1, 1), (0, -1), (-1, 1), (-1, 0), (-1, -1))
+_DX = np.array([dx for _, dx in ORDER])
+
+#: No NaN reaches these loops (the public functions check their inputs), which lets the
+#: compiler turn ``min`` into vector instructions; additions keep their order.  The inner
+#: loops run ``for i in range(n)`` over 1-D views of contiguous rows: a 2-D view has
+#: strides the compiler cannot see, and an index that may be negative is wrapped around at
+#: every access, so in either case the loop would not vectorise.
+_jit = numba.njit(cache=True, nogil=True, fastmath={"nnan", "nsz"})
+
+@_jit
+def _step(out, cost, prev, lower, upper, m, p2, p1):
+    """Eq. 13 on n values: ``out = cost + min(prev, m + p2, min(lower, upper) + p1) - m``."""
+    for i in range(out.size):
+        out[i] = cost[i] + min(min(prev[i], m[i] + p2[i]), min(lower[i], upper[i]) + p1) - m[i]
+
+
+#: Rows whose horizontal paths run side by side, one per vector lane: along x each pixel
+#: needs the whole previous one, so a single row would leave the vector units waiting.
+ROWS = 8
+
+
+@_jit
+def _horizontal(cost, out, y0, p1, p2, forward, lh, tmp, m, mn, jump):
+    """The path along x of rows ``y0 .. y0 + ROWS - 1`` (those inside), added into ``out``.
+
+    ``lh`` and ``tmp`` are (W, D + 2, ROWS) buffers: ``tmp[x, d + 1, r]`` the cost of row
+    ``y0 + r``, ``lh`` its L_r, with infinite guards at ``d = 0`` and ``D + 1`` so that
+    the neighbours ``d - 1`` and ``d + 1`` need no test at the ends; ``m``, ``mn`` and
+    ``jump`` are (ROWS,) scratch.  Rows past the image hold cost 0, computed and dropped.
+    """
+    D, H, W = cost.shape
+    R = min(ROWS, H - y0)
+    for d in range(D):                              # (D, R, W) -> (W, D, R)
+        for r in range(R):
+            cd = cost[d, y0 + r]
+            for x in range(W):
+                tmp[x, d + 1, r] = cd[x]
+    x0, x1, step = (0, W, 1) if forward else (W - 1, -1, -1)
+    inf = tmp[x0, 0, 0]                             # the guard, in the volume's dtype
+    for r in range(ROWS):
+        m[r] = inf
+        jump[r] = 0
+    for d in range(D + 2):
+        for r in range(ROWS):
+            lh[x0, d, r] = tmp[x0, d, r]
+            if 0 < d <= D:
+                m[r] = min(m[r], tmp[x0, d, r])
+    for x in range(x0 + step, x1, step):
+        prev, cur, cx = lh[x - step], lh[x], tmp[x]    # (D + 2, ROWS) views, once per pixel
+        for r in range(R):
+            jump[r] = m[r] + p2[y0 + r, x]
+        for r in range(ROWS):
+            mn[r] = inf
+        for d in range(D):
+            for r in range(ROWS):
+                near = min(prev[d, r], prev[d + 2, r]) + p1
+                v = cx[d + 1, r] + min(min(prev[d + 1, r], jump[r]), near) - m[r]
+                cur[d + 1, r] = v
+                mn[r] = min(mn[r], v)
+        for r in range(ROWS):
+            m[r] = mn[r]
+    for d in range(D):
+        for r in range(R):
+            od = out[d, y0 + r]
+            for x in range(W):
+                od[x] += lh[x, d + 1, r]
+
+
+@_jit
+def _vertical(cost, out, y, prev, cur, m, p1, p2, dx, first):
+    """Row ``y`` of a path with dy != 0, added into ``out[:, y]``.
+
+    ``prev``, ``cur`` are (D + 2, W) rows of L_r with infinite guard rows 0 and D + 1;
+    ``m`` (W,) holds the minimum over d of ``prev`` on entry and of ``cur`` on return.
+    """
+    D, H, W = cost.shape
+    lo, hi = (W, W) if first else (max(dx, 0), W + min(dx, 0))   # pixels whose p - r is inside
+    a, b = lo - dx, hi - dx                                     # their p - r
+    for d in range(D):
+        cd, od = cost[d, y], cur[d + 1]
+        od[:lo] = cd[:lo]                           # a path starts where p - r is outside
+        od[hi:] = cd[hi:]
+        _step(od[lo:hi], cd[lo:hi], prev[d + 1, a:b], prev[d, a:b], prev[d + 2, a:b], m[a:b],
+              p2[y, lo:hi], p1)
+    m[:] = cur[1]
+    for d in range(D):
+        od, acc = cur[d + 1], out[d, y]
+        for x in range(W):
+            m[x] = min(m[x], od[x])
+            acc[x] += od[x]
+
+
+@_jit
+def _pass(cost, out, use, p1, p2, backward):
+    """Sum of four paths' L_r into ``out`` (written here): ORDER[0:4] top down, ORDER[4:8] bottom up.
+
+    Blocks of ROWS rows, in the pass's order: the block's horizontal paths first, then the
+    three others row by row, while the block's cost and sums are still in cache.
+    """
+    D, H, W = cost.shape
+    k0 = 4 if backward else 0
+    lh = np.full((W, D + 2, ROWS), np.inf, cost.dtype)
+    tmp = np.full((W, D + 2, ROWS), np.inf, cost.dtype)
+    tmp[:, 1:D + 1] = 0                             # rows past the image stay finite
+    scratch = np.empty((3, ROWS), cost.dtype)
+    rows = np.full((2, 3, D + 2, W), np.inf, cost.dtype)
+    m = np.empty((3, W), cost.dtype)
+    n_blocks = (H + ROWS - 1) // ROWS
+    i = 0
+    for b in range(n_blocks):
+        y0 = (n_blocks - 1 - b if backward else b) * ROWS
+        for d in range(D):
+            for y in range(y0, min(y0 + ROWS, H)):
+                od = out[d, y]
+                for x in range(W):
+                    od[x] = 0
+        if use[k0]:
+            _horizontal(cost, out, y0, p1, p2[k0], not backward, lh, tmp, scratch[0], scratch[1], scratch[2])
+        ys = range(min(y0 + ROWS, H) - 1, y0 - 1, -1) if backward else range(y0, min(y0 + ROWS, H))
+        for y in ys:
+            prev, cur = rows[i % 2], rows[1 - i % 2]
+            for j in range(3):
+                k = k0 + 1 + j
+                if use[k]:
+                    _vertical(cost, out, y, prev[j], cur[j], m[j], p1, p2[k], _DX[k], i == 0)
+            i += 1
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def sgm8(cost, use, p1, p2, scale):
+    """``scale * sum_r L_r`` over the directions of ORDER that ``use`` (8,) marks; ``p2`` (8, H, W)."""
+    D, H, W = cost.shape
+    total, backward = np.empty_like(cost), np.empty_like(cost)
+    for h in numba.prange(2):
+        if h == 0:
+            _pass(cost, total, use, p1, p2, False)
+        else:
+            _pass(cost, backward, use, p1, p2, True)
+    for y in numba.prange(H):
+        for d in range(D):
+            t, u = total[d, y], backward[d, y]
+            for x in range(W):
+                t[x] = (t[x] + u[x]) * scale
+    return total
+
+
+def sgm(cost: np.ndarray, dirs, p1: float, p2maps: dict) -> np.ndarray:
+    """``(1 / n) sum_r L_r`` over the ``n`` directions ``dirs`` of the caller's checked float32 or
+    float64 ``cost`` (D, H, W).  ``p2maps`` maps a direction to its (H, W) P2 map, and None to the
+    scalar P2 of the others.
+    """
+    D, H, W = cost.shape
+    p2 = np.empty((len(ORDER), H, W), cost.dtype)
+    for k, r in enumerate(ORDER):
+        p2[k] = p2maps.get(r, p2maps[None])
+    use = np.array([r in dirs for r in ORDER])
+    dtype = cost.dtype.type
+    return sgm8(np.ascontiguousarray(cost), use, dtype(p1), p2, dtype(1 / len(dirs)))
