@@ -34,56 +34,47 @@ def _step(out, cost, prev, lower, upper, m, p2, p1):
         out[i] = cost[i] + min(min(prev[i], m[i] + p2[i]), min(lower[i], upper[i]) + p1) - m[i]
 
 
-#: Rows whose horizontal paths run side by side, one per vector lane: along x each pixel
-#: needs the whole previous one, so a single row would leave the vector units waiting.
+#: Rows per block of a pass: the block's horizontal paths run first, then the others, while
+#: the block's cost and sums are still in cache.
 ROWS = 8
 
 
 @_jit
-def _horizontal(cost, out, y0, p1, p2, forward, lh, tmp, m, mn, jump):
-    """The path along x of rows ``y0 .. y0 + ROWS - 1`` (those inside), added into ``out``.
+def _horizontal(cost, out, y, p1, p2, forward, lt, ct):
+    """The path along x of row ``y``, added into ``out[:, y]``.
 
-    ``lh`` and ``tmp`` are (W, D + 2, ROWS) buffers: ``tmp[x, d + 1, r]`` the cost of row
-    ``y0 + r``, ``lh`` its L_r, with infinite guards at ``d = 0`` and ``D + 1`` so that
-    the neighbours ``d - 1`` and ``d + 1`` need no test at the ends; ``m``, ``mn`` and
-    ``jump`` are (ROWS,) scratch.  Rows past the image hold cost 0, computed and dropped.
+    ``ct`` and ``lt`` are (W, D + 2) buffers: ``ct[x, d + 1]`` the row's cost, ``lt`` its L_r,
+    with infinite guards at ``d = 0`` and ``D + 1`` so that the neighbours ``d - 1`` and
+    ``d + 1`` need no test at the ends.  Along x each pixel needs the whole previous one, so
+    the loop runs over d, contiguous here, and the row is transposed in and out (190 KB at
+    D = 64, W = 741: it stays in cache).
     """
     D, H, W = cost.shape
-    R = min(ROWS, H - y0)
-    for d in range(D):                              # (D, R, W) -> (W, D, R)
-        for r in range(R):
-            cd = cost[d, y0 + r]
-            for x in range(W):
-                tmp[x, d + 1, r] = cd[x]
+    for d in range(D):                              # (D, W) -> (W, D)
+        cd = cost[d, y]
+        for x in range(W):
+            ct[x, d + 1] = cd[x]
     x0, x1, step = (0, W, 1) if forward else (W - 1, -1, -1)
-    inf = tmp[x0, 0, 0]                             # the guard, in the volume's dtype
-    for r in range(ROWS):
-        m[r] = inf
-        jump[r] = 0
-    for d in range(D + 2):
-        for r in range(ROWS):
-            lh[x0, d, r] = tmp[x0, d, r]
-            if 0 < d <= D:
-                m[r] = min(m[r], tmp[x0, d, r])
+    inf = ct[x0, 0]                                 # the guard, in the volume's dtype
+    first, cfirst = lt[x0], ct[x0]
+    m = inf
+    for d in range(1, D + 1):
+        first[d] = cfirst[d]
+        m = min(m, cfirst[d])
+    p2y = p2[y]
     for x in range(x0 + step, x1, step):
-        prev, cur, cx = lh[x - step], lh[x], tmp[x]    # (D + 2, ROWS) views, once per pixel
-        for r in range(R):
-            jump[r] = m[r] + p2[y0 + r, x]
-        for r in range(ROWS):
-            mn[r] = inf
-        for d in range(D):
-            for r in range(ROWS):
-                near = min(prev[d, r], prev[d + 2, r]) + p1
-                v = cx[d + 1, r] + min(min(prev[d + 1, r], jump[r]), near) - m[r]
-                cur[d + 1, r] = v
-                mn[r] = min(mn[r], v)
-        for r in range(ROWS):
-            m[r] = mn[r]
+        prev, cur, cx = lt[x - step], lt[x], ct[x]
+        jump = m + p2y[x]
+        mn = inf
+        for d in range(1, D + 1):
+            v = cx[d] + min(min(prev[d], jump), min(prev[d - 1], prev[d + 1]) + p1) - m
+            cur[d] = v
+            mn = min(mn, v)
+        m = mn
     for d in range(D):
-        for r in range(R):
-            od = out[d, y0 + r]
-            for x in range(W):
-                od[x] += lh[x, d + 1, r]
+        od = out[d, y]
+        for x in range(W):
+            od[x] += lt[x, d + 1]
 
 
 @_jit
@@ -119,10 +110,8 @@ def _pass(cost, out, use, p1, p2, backward):
     """
     D, H, W = cost.shape
     k0 = 4 if backward else 0
-    lh = np.full((W, D + 2, ROWS), np.inf, cost.dtype)
-    tmp = np.full((W, D + 2, ROWS), np.inf, cost.dtype)
-    tmp[:, 1:D + 1] = 0                             # rows past the image stay finite
-    scratch = np.empty((3, ROWS), cost.dtype)
+    lt = np.full((W, D + 2), np.inf, cost.dtype)
+    ct = np.full((W, D + 2), np.inf, cost.dtype)
     rows = np.full((2, 3, D + 2, W), np.inf, cost.dtype)
     m = np.empty((3, W), cost.dtype)
     n_blocks = (H + ROWS - 1) // ROWS
@@ -135,7 +124,8 @@ def _pass(cost, out, use, p1, p2, backward):
                 for x in range(W):
                     od[x] = 0
         if use[k0]:
-            _horizontal(cost, out, y0, p1, p2[k0], not backward, lh, tmp, scratch[0], scratch[1], scratch[2])
+            for y in range(y0, min(y0 + ROWS, H)):
+                _horizontal(cost, out, y, p1, p2[k0], not backward, lt, ct)
         ys = range(min(y0 + ROWS, H) - 1, y0 - 1, -1) if backward else range(y0, min(y0 + ROWS, H))
         for y in ys:
             prev, cur = rows[i % 2], rows[1 - i % 2]
