@@ -18,9 +18,12 @@ import numpy as np
 from _timing import median_seconds, once_seconds, paired_ratio
 
 import stereo_edu as se
+from stereo_edu._checks import check_pair
 from stereo_edu.peers import opencv_sgbm
 from stereo_edu.pipeline import BEST_CLASSICAL
 from stereo_edu.ref import aggregate as agg
+from stereo_edu.ref import cost as ref_cost
+from stereo_edu.ref import disparity as ref_disp
 from stereo_edu.ref.cost import ad
 from stereo_edu.ref.disparity import fill_holes
 
@@ -83,6 +86,34 @@ def main() -> None:
     print(f"\nbest pipeline ({cost} + {method}, {kwargs}): {1e3 * t_best:.0f} ms; "
           f"OpenCV SGBM + fill {1e3 * t_peer:.0f} ms: {ratio:.1f}x, median of {max(rep, 5)} paired runs "
           f"(target <= 5x) {'ok' if ratio <= 5 else 'MISSED'}")
+    print("where the pipeline's time goes (each stage alone, median of", rep, "runs):")
+    for name, t in pipeline_stages(s, rep):
+        print(f"  {name:34s} {1e3 * t:7.1f} ms  {t / t_peer:5.2f}x SGBM + fill")
+
+
+def pipeline_stages(s, rep: int) -> list[tuple[str, float]]:
+    """The stages of :data:`BEST_CLASSICAL` as ``se.match`` runs them, each timed on its own input."""
+    p = BEST_CLASSICAL["params"]
+    left, right = check_pair(s.left, s.right)
+    volume = ref_cost.ad_census(left, right, s.max_disp)
+    aggregated = agg.sgm(volume, left, p1=p["p1"], p2=p["p2"], adaptive_p2=p["adaptive_p2"])
+    disp, disp_right = ref_disp.wta_both_views(aggregated)
+    checked = ref_disp.lr_check(disp, disp_right)
+    speckled = ref_disp.remove_speckles(checked, max_size=p["speckles"])
+    filled = fill_holes(speckled)
+    stages = [
+        ("check and convert the pair", lambda: check_pair(s.left, s.right)),
+        ("ad-census cost", lambda: ref_cost.ad_census(left, right, s.max_disp)),
+        ("sgm, 8 paths, adaptive P2", lambda: agg.sgm(volume, left, p1=p["p1"], p2=p["p2"],
+                                                      adaptive_p2=p["adaptive_p2"])),
+        ("winner-take-all, both views", lambda: ref_disp.wta_both_views(aggregated)),
+        ("left-right check", lambda: ref_disp.lr_check(disp, disp_right)),
+        ("speckles", lambda: ref_disp.remove_speckles(checked, max_size=p["speckles"])),
+        ("fill holes", lambda: fill_holes(speckled)),
+        ("weighted median of the filled", lambda: ref_disp.weighted_median(filled, left,
+                                                                           mask=np.isnan(speckled))),
+    ]
+    return [(name, median_seconds(fn, rep)) for name, fn in stages]
 
 
 if __name__ == "__main__":
