@@ -23,6 +23,8 @@ or ``stereo-edu train --out runs/a --steps 2000 ...`` (the same fields as flags)
   holds the model alone (no optimiser), the file to ship or pass to ``method="two-stream"``.
 * **Validation.** Every ``val_every`` steps: a fixed set of held-out synthetic pairs (the same
   for every run, whatever its seed) and the Motorcycle sample, written to ``OUT/history.csv``.
+  ``OUT/best.pt`` holds the model of the validation with the lowest held-out synthetic EPE so
+  far: early stopping on data the run never trains on, chosen without looking at Motorcycle.
 * **Several processes.** Under ``torchrun --nproc-per-node N -m stereo_edu train ...`` each process
   takes ``batch`` pairs per step and :class:`torch.nn.parallel.DistributedDataParallel` averages
   the gradients (gloo on a CPU, nccl on GPUs); rank 0 validates and writes the files.
@@ -52,7 +54,9 @@ from .ref.model import AGGREGATIONS
 __all__ = ["TrainConfig", "train", "predict", "validate", "validation_pairs", "batch_at",
            "CHECKPOINT", "MODEL", "HISTORY"]
 
-CHECKPOINT, MODEL, HISTORY = "checkpoint.pt", "model.pt", "history.csv"
+#: The run folder's files: the last checkpoint (with the optimizer), the final model, the model of
+#: the validation with the lowest held-out synthetic EPE so far, and one row per validation.
+CHECKPOINT, MODEL, BEST, HISTORY = "checkpoint.pt", "model.pt", "best.pt", "history.csv"
 OPTIMIZERS = ("rmsprop", "adam")
 SCHEDULES = ("constant", "cosine")
 #: Seed of the held-out synthetic validation pairs, the same for every run (training seeds are
@@ -319,6 +323,12 @@ def _write_history(path: Path, history: list[dict]) -> None:
     _atomic_write(path, buf.getvalue().encode())
 
 
+def _is_best(history: list[dict]) -> bool:
+    """Whether the last validation has the lowest held-out synthetic EPE of the run (the first of ties)."""
+    epes = [row["val_epe"] for row in history if "val_epe" in row]
+    return "val_epe" in history[-1] and epes.index(min(epes)) == len(epes) - 1
+
+
 def _check_out(out: Path, resume: bool) -> None:
     if out.exists() and not out.is_dir():
         raise ValueError(f"out {out} exists and is not a folder")
@@ -346,7 +356,7 @@ def train(cfg: TrainConfig | None, out, *, resume: bool = False, progress: bool 
         The run's settings.  When resuming, None takes the stored ones; a TrainConfig must then
         equal them except for ``device`` (a ValueError names the fields that differ).
     out : str or Path
-        Folder for ``checkpoint.pt``, ``history.csv`` and, at the end, ``model.pt``; created if
+        Folder for ``checkpoint.pt``, ``history.csv``, ``best.pt`` and, at the end, ``model.pt``; created if
         missing.  A folder that already holds a run is never overwritten unless ``resume``.
     resume : bool
         Continue the run in ``out`` from its last checkpoint.
@@ -465,6 +475,8 @@ def train(cfg: TrainConfig | None, out, *, resume: bool = False, progress: bool 
                 validation(float(np.mean(losses)))
                 losses.clear()                       # the losses since the last validation
                 v = history[-1]
+                if _is_best(history):
+                    checkpoint(out / BEST, with_optimizer=False)
                 bar.set_postfix(loss=f"{v['loss']:.3f}", val_epe=f"{v.get('val_epe', float('nan')):.2f}",
                                 moto_bad2=f"{v.get('motorcycle_bad2', float('nan')):.1f}")
             if at_end or step == last or (cfg.checkpoint_every and step % cfg.checkpoint_every == 0):

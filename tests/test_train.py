@@ -20,6 +20,7 @@ from stereo_edu.data.samples import iter_dataset
 from stereo_edu.nn.disparity import disparity_loss
 from stereo_edu.nn.model import StereoNet, load_checkpoint
 from stereo_edu.train import (
+    BEST,
     CHECKPOINT,
     HISTORY,
     MODEL,
@@ -141,6 +142,19 @@ def test_a_run_writes_its_files_and_history(tiny_run):
     _, full = load_checkpoint(out / CHECKPOINT)
     assert "optimizer" in full and full["extra"]["step"] == 4
     assert not list(out.glob("*.tmp"))
+
+
+def test_best_holds_the_validation_with_the_lowest_synthetic_epe(tmp_path):
+    cfg = dataclasses.replace(TINY, steps=8, val_every=1, checkpoint_every=0)
+    result = train(cfg, tmp_path / "run", progress=False)
+    epes = [row["val_epe"] for row in result["history"]]
+    best_step = result["history"][int(np.argmin(epes))]["step"]
+    assert len(set(epes)) > 1                                      # the choice is not trivial
+    best, ckpt = load_checkpoint(tmp_path / "run" / BEST)
+    assert "optimizer" not in ckpt and ckpt["extra"]["step"] == best_step
+    partial = train(cfg, tmp_path / "again", progress=False, stop_after=best_step)   # the same run, stopped
+    _, at_best = load_checkpoint(tmp_path / "again" / CHECKPOINT)
+    assert partial["step"] == best_step and _states_equal(ckpt["model"], at_best["model"])
 
 
 def test_the_network_fits_one_batch():
