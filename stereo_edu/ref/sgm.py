@@ -6,7 +6,7 @@ are summed.  The fast implementation steps through each path one whole line
 at a time, in a layout where that line is a block of contiguous rows, and
 writes into preallocated buffers; ``impl="plain"`` is the same recursion
 written for reading; ``impl="compiled"`` runs it as a Numba loop
-(:mod:`stereo_edu.ref._compiled.sgm`, 2.5-3.5x faster than the fast NumPy
+(:mod:`stereo_edu.ref._compiled.sgm`, about 2.7x faster than the fast NumPy
 layout here); the tests hold the three equal.
 """
 
@@ -196,9 +196,9 @@ def sgm(cost: np.ndarray, left: np.ndarray | None = None, right: np.ndarray | No
     ``adaptive_p2``, ``P2(p) = max(P1, P2 / max(1, |I(p) - I(p - r)|))`` with ``I``
     the mean of the colour channels of ``left`` in grey levels 0..255 (Hirschmüller's
     ``P2'/|I_p - I_q|``, bounded by P2 where the image is flat).  On Motorcycle
-    (D = 64, 500 x 741) 8 paths take about 0.37 s on 2 cores with ``"fast"``,
-    8x a 9 x 9 ``cv2.boxFilter`` per slice, the plain version about 1 s, and
-    the compiled one 2.5-3.5x less than ``"fast"`` (``bench/classical.py``).
+    (D = 64, 500 x 741) 8 paths took 0.35-0.62 s on 2 cores with ``"fast"`` (6-9x a
+    9 x 9 ``cv2.boxFilter`` per slice), the plain version about 1 s, and the compiled one
+    0.23 s where ``"fast"`` took 0.62 s (3.3x the box filter; ``bench/classical.py``).
 
     References
     ----------
