@@ -43,7 +43,7 @@ def remove_speckles(disp: np.ndarray, *, max_size: int = 100, max_diff: float = 
         4-neighbours whose disparities differ by at most this (px) are in one patch.
     impl : {"auto", "compiled", "numpy"}
         ``"numpy"``: SciPy's sparse connected components; ``"compiled"``: a flood fill
-        (the same patches, about 10x faster); ``"auto"``: compiled where Numba is installed.
+        (the same patches, 7-10x faster here); ``"auto"``: compiled where Numba is installed.
 
     Returns
     -------
@@ -191,7 +191,7 @@ def weighted_median(disp: np.ndarray, guide: np.ndarray, *, radius: int = 9, gam
         > 0; disparities are rounded to the nearest multiple of ``step`` to be counted.
     impl : {"auto", "compiled", "numpy"}
         ``"numpy"``: the histograms of all pixels at once, one window offset at a time;
-        ``"compiled"``: one pixel's histogram at a time, in cache (about 10x faster; its
+        ``"compiled"``: one pixel's histogram at a time, in cache (4-7x faster here; its
         ``exp`` may round a weight differently in the last bit, which moves a median only
         where a cumulative weight ties half the total to float32 precision); ``"auto"``:
         compiled where Numba is installed.
