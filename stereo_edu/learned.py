@@ -20,13 +20,21 @@ import numpy as np
 from . import registry
 from ._checks import check_max_disp, check_pair
 
-__all__ = ["CENSUS_CHECKPOINT", "DEFAULT_CHECKPOINT", "census_two_stream", "two_stream", "with_max_disp"]
+__all__ = ["CENSUS_CHECKPOINT", "DEFAULT_CHECKPOINT", "MAX_CHECKPOINT", "NONE_CHECKPOINT",
+           "census_two_stream", "two_stream", "with_max_disp"]
 
 #: Where the shipped checkpoint lives (``data/checkpoints/`` of the repository), once one is shipped.
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "two_stream.pt"
 
 #: The default checkpoint of ``"census+two-stream"`` (a config with ``cost="census"``), once one is shipped.
 CENSUS_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("census_two_stream.pt")
+
+#: The same network and recipe as the default with the paper's max fusion (Eq. 6 as written):
+#: chapter 05 reads it, ``method="two-stream", checkpoint=MAX_CHECKPOINT`` runs it.
+MAX_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("two_stream_max.pt")
+
+#: The same network and recipe trained with ``aggregation="none"``: the baseline the streams must beat.
+NONE_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("none.pt")
 
 
 def with_max_disp(model, max_disp: int):

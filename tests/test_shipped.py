@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
 
 import stereo_edu as se
-from stereo_edu.learned import CENSUS_CHECKPOINT, DEFAULT_CHECKPOINT
+from stereo_edu.learned import CENSUS_CHECKPOINT, DEFAULT_CHECKPOINT, MAX_CHECKPOINT, NONE_CHECKPOINT
 from stereo_edu.nn.model import load_checkpoint
+from stereo_edu.train import TrainConfig
 
-pytestmark = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file() or not CENSUS_CHECKPOINT.is_file(),
-                                reason="no shipped checkpoint in this checkout")
+SHIPPED = {"two-stream": DEFAULT_CHECKPOINT, "census": CENSUS_CHECKPOINT, "max": MAX_CHECKPOINT,
+           "none": NONE_CHECKPOINT}
+pytestmark = pytest.mark.skipif(not all(p.is_file() for p in SHIPPED.values()),
+                                reason="no shipped checkpoints in this checkout")
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +30,12 @@ def box_bad2(moto):
                        valid=moto.valid)["bad2"]
 
 
-@pytest.mark.parametrize("path", [DEFAULT_CHECKPOINT, CENSUS_CHECKPOINT], ids=["two-stream", "census"])
+def _bad2(moto, **kw) -> float:
+    disp = se.match(moto.left, moto.right, moto.max_disp, **kw)
+    return se.evaluate(disp, moto.disp_gt, valid=moto.valid)["bad2"]
+
+
+@pytest.mark.parametrize("path", SHIPPED.values(), ids=SHIPPED.keys())
 def test_shipped_checkpoints_are_small_model_files_read_with_weights_only(path, monkeypatch):
     assert path.stat().st_size < 5e6
     calls = []
@@ -35,7 +45,9 @@ def test_shipped_checkpoints_are_small_model_files_read_with_weights_only(path, 
     assert calls and all(kw.get("weights_only") is True for kw in calls)
     assert "optimizer" not in ckpt and not model.training
     train = ckpt["extra"]["train"]
-    assert train["real"] is None and ckpt["extra"]["step"] == train["steps"]       # synthetic data only
+    assert train["real"] is None                                                     # synthetic data only
+    step, history = ckpt["extra"]["step"], json.loads(ckpt["extra"]["history"])
+    assert history[-1]["step"] == step <= train["steps"]       # a finished run, or its best.pt
     assert all(torch.isfinite(p).all() for p in model.parameters())
 
 
@@ -46,13 +58,32 @@ def test_two_stream_beats_box_aggregation_on_motorcycle(moto, box_bad2):
     assert m["bad2"] < 20 and m["epe"] < 2.5
 
 
+def test_two_stream_beats_the_same_network_trained_without_aggregation(moto):
+    """The training issue's condition, on Motorcycle (never trained on): both through se.match."""
+    assert _bad2(moto, method="two-stream") < _bad2(moto, method="two-stream", checkpoint=NONE_CHECKPOINT)
+
+
+def test_the_default_is_the_sum_runs_best_validation():
+    """two_stream.pt is best.pt of its run: the step of the lowest held-out synthetic EPE, no Motorcycle."""
+    _, ckpt = load_checkpoint(DEFAULT_CHECKPOINT)
+    history = json.loads(ckpt["extra"]["history"])
+    epes = [row["val_epe"] for row in history]
+    assert history[int(np.argmin(epes))]["step"] == ckpt["extra"]["step"] == history[-1]["step"]
+
+
+def test_the_three_networks_share_one_recipe_but_the_aggregation():
+    trains = {name: TrainConfig.from_dict(load_checkpoint(SHIPPED[name])[1]["extra"]["train"]).to_dict()
+              for name in ("two-stream", "max", "none")}            # older runs stored no fusion: "max"
+    configs = {name: load_checkpoint(SHIPPED[name])[0].config for name in trains}
+    assert (configs["two-stream"].fusion, configs["max"].fusion) == ("sum", "max")
+    assert configs["none"].aggregation == "none"
+    differ = {k for t in trains.values() for k, v in t.items() if v != trains["two-stream"][k]}
+    assert differ == {"fusion", "aggregation"}
+
+
 def test_census_two_stream_beats_census_without_aggregation(moto):
     """The paper's claim for "pipelines without cost aggregation": census + WTA is one (not census + box)."""
-    def bad2(**kw):
-        disp = se.match(moto.left, moto.right, moto.max_disp, **kw)
-        return se.evaluate(disp, moto.disp_gt, valid=moto.valid)["bad2"]
-
-    assert bad2(method="census+two-stream") < bad2(method="wta", cost="census") - 5
+    assert _bad2(moto, method="census+two-stream") < _bad2(moto, method="wta", cost="census") - 5
 
 
 def test_the_shipped_network_runs_at_another_disparity_range(moto):
