@@ -101,6 +101,12 @@ def pipeline_stages(s, rep: int) -> list[tuple[str, float]]:
     checked = ref_disp.lr_check(disp, disp_right)
     speckled = ref_disp.remove_speckles(checked, max_size=p["speckles"])
     filled = fill_holes(speckled)
+    final = ref_disp.weighted_median(filled, left, mask=np.isnan(speckled))
+    whole = se.match(s.left, s.right, s.max_disp, cost=BEST_CLASSICAL["cost"],
+                     method=BEST_CLASSICAL["method"], **p)
+    if not np.array_equal(final, whole, equal_nan=True):
+        raise RuntimeError("the stages timed here no longer add up to se.match's pipeline: "
+                           "update pipeline_stages")
     stages = [
         ("check and convert the pair", lambda: check_pair(s.left, s.right)),
         ("ad-census cost", lambda: ref_cost.ad_census(left, right, s.max_disp)),

@@ -52,7 +52,7 @@ from .nn.model import ModelConfig, StereoNet, load_checkpoint, save_checkpoint
 from .ref.model import AGGREGATIONS
 
 __all__ = ["TrainConfig", "train", "predict", "validate", "validation_pairs", "batch_at",
-           "CHECKPOINT", "MODEL", "HISTORY"]
+           "CHECKPOINT", "MODEL", "BEST", "HISTORY"]
 
 #: The run folder's files: the last checkpoint (with the optimizer), the final model, the model of
 #: the validation with the lowest held-out synthetic EPE so far, and one row per validation.

@@ -363,12 +363,18 @@ def _census(left: np.ndarray, right: np.ndarray, max_disp: int, radius: int,
     if resolve(impl) == "compiled":                 # the same arithmetic, compiled (equal to the bit)
         from ._compiled.cost import census_cost
 
-        census_cost(words_left, words_right, cost, float(n_bits))
+        census_cost(words_left, words_right, cost, _hamming_table(len(_window_offsets(radius)), dtype))
         return cost
     for d in range(max_disp):
         differ = _popcount(words_left[:, d:] ^ words_right[:, : W - d])    # (H, W - d, n_words) uint8
         np.divide(differ.sum(axis=2, dtype=np.uint16), n_bits, out=cost[d, :, d:])
     return cost
+
+
+def _hamming_table(n_bits: int, dtype) -> np.ndarray:
+    """``k / n_bits`` for the ``n_bits + 1`` Hamming distances ``k``, rounded to ``dtype`` as
+    :func:`_census` rounds its division."""
+    return (np.arange(n_bits + 1) / float(n_bits)).astype(dtype)
 
 
 def _box_sum(plane: np.ndarray, radius: int) -> np.ndarray:
@@ -550,7 +556,7 @@ def _ad_census_compiled(left, right, max_disp, radius, lambda_census, lambda_ad,
     H, W, C = left.shape
     words = [_census_words(_grey(image), radius, "compiled") for image in (left, right)]
     n_bits = len(_window_offsets(radius))
-    rho_census = (np.arange(n_bits + 1) / float(n_bits)).astype(np.float32)   # as census() rounds
+    rho_census = _hamming_table(n_bits, np.float32)
     _rho(rho_census, lambda_census)
     planes = [np.ascontiguousarray(image.transpose(2, 0, 1)) for image in (left, right)]
     cost = np.empty((max_disp, H, W), np.float32)

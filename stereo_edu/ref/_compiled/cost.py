@@ -23,51 +23,57 @@ def _popcount(v):
     return (v * _H01) >> _56
 
 
+@numba.njit(cache=True, nogil=True)
+def _hamming_row(words_left, words_right, d, table, out):
+    """``out[x] = table[Hamming(left[x], right[x - d])]`` for x >= d, on one row's (W, n_words) words."""
+    W, n_words = words_left.shape
+    o, a, b = out[d:], words_left[d:], words_right[: W - d]
+    for i in range(W - d):
+        count = np.uint64(0)
+        for k in range(n_words):
+            count += _popcount(a[i, k] ^ b[i, k])
+        o[i] = table[count]
+
+
+@numba.njit(cache=True, nogil=True)
+def _ad_row(left_planes, right_planes, y, d, inv_channels, out):
+    """``out[x] = mean_c |left[c, y, x] - right[c, y, x - d]|`` for x >= d: the channels added in
+    order, then the sum scaled by ``inv_channels``, as :func:`stereo_edu.ref.cost._ad` does."""
+    C, H, W = left_planes.shape
+    o, n = out[d:], W - d
+    lp, rp = left_planes[0, y, d:], right_planes[0, y, :n]
+    for i in range(n):
+        o[i] = abs(lp[i] - rp[i])
+    for c in range(1, C):
+        lp, rp = left_planes[c, y, d:], right_planes[c, y, :n]
+        for i in range(n):
+            o[i] += abs(lp[i] - rp[i])
+    for i in range(n):
+        o[i] *= inv_channels
+
+
 @numba.njit(cache=True, parallel=True, nogil=True)
-def census_cost(words_left, words_right, out, n_bits):
-    """Fill ``out[d, y, x]`` (x >= d) with ``Hamming(left[y, x], right[y, x - d]) / n_bits``.
+def census_cost(words_left, words_right, out, table):
+    """Fill ``out[d, y, x]`` (x >= d) with ``table[Hamming(left[y, x], right[y, x - d])]``.
 
     ``words_*`` (H, W, n_words) uint64 census strings; ``out`` (D, H, W), prefilled with the
-    invalid cost; ``n_bits`` a float.  The count divided in float64 and stored in a float32
-    ``out`` rounds as one float32 division would (53 >= 2 * 24 + 2 bits), so the result equals
-    NumPy's to the bit.
+    invalid cost; ``table`` (n_bits + 1,) in ``out``'s dtype: ``k / n_bits`` as
+    :func:`stereo_edu.ref.cost._census` rounds it, so the result equals NumPy's to the bit.
     """
     D, H, W = out.shape
-    n_words = words_left.shape[2]
     for y in numba.prange(H):
-        wl, wr = words_left[y], words_right[y]
         for d in range(D):
-            o = out[d, y, d:]
-            a, b = wl[d:], wr[: W - d]
-            for i in range(W - d):
-                count = np.uint64(0)
-                for k in range(n_words):
-                    count += _popcount(a[i, k] ^ b[i, k])
-                o[i] = np.float64(count) / n_bits
+            _hamming_row(words_left[y], words_right[y], d, table, out[d, y])
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
 def ad_cost(left_planes, right_planes, out, inv_channels):
-    """Fill ``out[d, y, x]`` (x >= d) with the mean over channels of ``|left - right(x - d)|``.
-
-    ``*_planes`` (C, H, W); the channels are added in order and the sum then scaled by
-    ``inv_channels``, as :func:`stereo_edu.ref.cost._ad` does, so the result equals it to the bit.
-    """
-    C, H, W = left_planes.shape
-    D = out.shape[0]
+    """Fill ``out[d, y, x]`` (x >= d) with the mean over channels of ``|left - right(x - d)|``,
+    ``*_planes`` (C, H, W), equal to :func:`stereo_edu.ref.cost._ad` to the bit."""
+    D, H, W = out.shape
     for y in numba.prange(H):
         for d in range(D):
-            o = out[d, y, d:]
-            n = W - d
-            lp, rp = left_planes[0, y, d:], right_planes[0, y, :n]
-            for i in range(n):
-                o[i] = abs(lp[i] - rp[i])
-            for c in range(1, C):
-                lp, rp = left_planes[c, y, d:], right_planes[c, y, :n]
-                for i in range(n):
-                    o[i] += abs(lp[i] - rp[i])
-            for i in range(n):
-                o[i] *= inv_channels
+            _ad_row(left_planes, right_planes, y, d, inv_channels, out[d, y])
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
@@ -98,36 +104,21 @@ def ad_census_first(words_left, words_right, left_planes, right_planes, rho_cens
     """Rows ``y0 .. y0 + n - 1`` of the (D, H, W) ``cost`` for an (D, n, W) ``exponent`` block.
 
     For x >= d: ``cost`` <- the census term ``rho_census[Hamming]``, ``exponent`` <- the AD
-    term's ``-AD / lambda_AD`` (``mean_c |left - right(x - d)| * ad_factor``, in the order of
-    :func:`ad_cost`); for x < d both hold 0.
+    term's ``-AD / lambda_AD`` (the AD of :func:`ad_cost` times ``ad_factor``); for x < d both
+    hold 0.
     """
     D, H, W = cost.shape
-    C = left_planes.shape[0]
-    n_words = words_left.shape[2]
     for r in numba.prange(exponent.shape[1]):
         y = y0 + r
-        wl, wr = words_left[y], words_right[y]
         for d in range(D):
             c, e = cost[d, y], exponent[d, r]
             for i in range(d):
                 c[i] = 0
                 e[i] = 0
-            co, eo = c[d:], e[d:]
-            a, b = wl[d:], wr[: W - d]
-            for i in range(W - d):
-                count = np.uint64(0)
-                for k in range(n_words):
-                    count += _popcount(a[i, k] ^ b[i, k])
-                co[i] = rho_census[count]
-            lp, rp = left_planes[0, y, d:], right_planes[0, y, : W - d]
-            for i in range(W - d):
-                eo[i] = abs(lp[i] - rp[i])
-            for ch in range(1, C):
-                lp, rp = left_planes[ch, y, d:], right_planes[ch, y, : W - d]
-                for i in range(W - d):
-                    eo[i] += abs(lp[i] - rp[i])
-            for i in range(W - d):
-                eo[i] = (eo[i] * inv_channels) * ad_factor
+            _hamming_row(words_left[y], words_right[y], d, rho_census, c)
+            _ad_row(left_planes, right_planes, y, d, inv_channels, e)
+            for i in range(d, W):
+                e[i] *= ad_factor
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)

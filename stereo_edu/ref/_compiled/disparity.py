@@ -6,6 +6,16 @@ import numba
 import numpy as np
 
 
+@numba.njit(cache=True, nogil=True)
+def _argmin_step(src, best, arg, d):
+    """Where ``src < best`` (strictly: ties keep the smaller d), ``best <- src`` and ``arg <- d``."""
+    df = np.float32(d)
+    for i in range(src.size):
+        if src[i] < best[i]:
+            best[i] = src[i]
+            arg[i] = df
+
+
 @numba.njit(cache=True, parallel=True, nogil=True)
 def argmin_d(cost, left, right):
     """(H, W) float32 maps, (0, 0) where not asked for: ``argmin_d cost[d, y, x]`` (``left``), and
@@ -18,19 +28,10 @@ def argmin_d(cost, left, right):
     for y in numba.prange(H):
         best_left, best_right = cost[0, y].copy(), cost[0, y].copy()
         for d in range(1, D):
-            df = np.float32(d)
             if left:
-                src, b, a = cost[d, y], best_left, out_left[y]
-                for i in range(W):
-                    if src[i] < b[i]:
-                        b[i] = src[i]
-                        a[i] = df
-            if right:
-                src, b, a = cost[d, y, d:], best_right[: W - d], out_right[y, : W - d]
-                for i in range(W - d):
-                    if src[i] < b[i]:
-                        b[i] = src[i]
-                        a[i] = df
+                _argmin_step(cost[d, y], best_left, out_left[y], d)
+            if right and d < W:
+                _argmin_step(cost[d, y, d:], best_right[: W - d], out_right[y, : W - d], d)
     return out_left, out_right
 
 
