@@ -191,8 +191,9 @@ def weighted_median(disp: np.ndarray, guide: np.ndarray, *, radius: int = 9, gam
         > 0; disparities are rounded to the nearest multiple of ``step`` to be counted.
     impl : {"auto", "compiled", "numpy"}
         ``"numpy"``: the histograms of all pixels at once, one window offset at a time;
-        ``"compiled"``: one pixel's histogram at a time, in cache (4-7x faster here; its
-        ``exp`` may round a weight differently in the last bit, which moves a median only
+        ``"compiled"``: one pixel's histogram at a time, in cache, the weights of a window
+        row from a vectorised ``exp`` (Cephes', within 1 ulp of the exact value, where
+        NumPy's is within 2: a weight may differ in its last bit, which moves a median only
         where a cumulative weight ties half the total to float32 precision); ``"auto"``:
         compiled where Numba is installed.
 

@@ -96,6 +96,38 @@ def fill_lines(disp, known):
     return out
 
 
+#: Cephes' ``expf``: ``exp(x) = 2^k e^r`` with ``k = round(x / ln 2)``, ``r = x - k ln 2`` (ln 2 in two
+#: parts, so that ``r`` is exact) and a degree-7 polynomial for ``e^r`` on ``|r| <= ln(2) / 2``:
+#: within 1 ulp of the correctly rounded value (NumPy's own float32 exp: within 2).  Below
+#: ``2^-126`` the result is a subnormal, as NumPy's: ``2^k`` is applied as ``2^(k + 24) 2^-24``.
+_LOG2E = np.float32(1.44269504088896341)
+_LN2_HI, _LN2_LO = np.float32(0.693359375), np.float32(-2.12194440e-4)
+_P = tuple(np.float32(v) for v in (1.9875691500e-4, 1.3981999507e-3, 8.3334519073e-3, 4.1665795894e-2,
+                                   1.6666665459e-1, 5.0000001201e-1))
+_EXP_MIN = np.float32(-103.97)       # below: under half the smallest subnormal, 0
+_TINY = np.float32(2.0**-24)
+
+
+@numba.njit(cache=True, nogil=True)
+def _exp(x, out, powers, n):
+    """``out[:n] = exp(x[:n])`` for float32 ``x <= 0``, in loops that vectorise (a call to ``exp``
+    per value does not); ``powers`` (n,) int32 scratch holds the bits of ``2^k``."""
+    scale = powers.view(np.float32)
+    for i in range(n):
+        v = max(x[i], _EXP_MIN)
+        k = np.floor(v * _LOG2E + np.float32(0.5))
+        r = (v - k * _LN2_HI) - k * _LN2_LO
+        p = ((((_P[0] * r + _P[1]) * r + _P[2]) * r + _P[3]) * r + _P[4]) * r + _P[5]
+        out[i] = p * (r * r) + r + np.float32(1)
+        ki = np.int32(k)
+        powers[i] = (ki + np.int32(24 if ki < -126 else 0) + np.int32(127)) << np.int32(23)
+    for i in range(n):
+        k = np.floor(max(x[i], _EXP_MIN) * _LOG2E + np.float32(0.5))      # as above
+        e = out[i] * scale[i]
+        e = e * _TINY if k < np.float32(-126) else e
+        out[i] = e if x[i] >= _EXP_MIN else np.float32(0)
+
+
 @numba.njit(cache=True, parallel=True, nogil=True)
 def weighted_median(bins, planes, ty, tx, r, spatial, colour_factor, n_bins):
     """(n,) int64: the weighted-median bin of each pixel ``(ty, tx)``, -1 where no pixel votes.
@@ -104,7 +136,10 @@ def weighted_median(bins, planes, ty, tx, r, spatial, colour_factor, n_bins):
     W + 2r) the guide padded with 0, ``spatial`` (2r + 1, 2r + 1) float32 the spatial weights,
     ``colour_factor`` ``-1 / gamma_c^2``.  The votes of the window are added into the histogram
     offset by offset, row by row, as :func:`stereo_edu.ref.refine._weighted_histogram` adds
-    them; ``exp`` is the compiler's, not NumPy's, so a weight may differ in its last bit.
+    them; the weights of a window row come first, through :func:`_exp` (not NumPy's exp, so a
+    weight may differ in its last bit).  The loops index the padded arrays directly: a slice per
+    window row costs an atomic reference count, more than the row's arithmetic, and an unsigned
+    index saves the wrap-around test that a signed one gets at every read.
     """
     n = ty.size
     C = planes.shape[0]
@@ -113,20 +148,26 @@ def weighted_median(bins, planes, ty, tx, r, spatial, colour_factor, n_bins):
     out = np.empty(n, np.int64)
     for c0 in numba.prange((n + chunk - 1) // chunk):
         hist = np.empty(n_bins, np.float32)
+        exponent, weight, powers = np.empty(k, np.float32), np.empty(k, np.float32), np.empty(k, np.int32)
         for i in range(c0 * chunk, min(n, (c0 + 1) * chunk)):
             y, x = ty[i], tx[i]                           # the window's corner in the padded arrays
             hist[:] = 0
-            for oy in range(k):
-                b_row = bins[y + oy, x: x + k]
+            for oy in range(k):                          # indices unsigned, no slices: see below
+                yy = np.uint64(y + oy)
                 for ox in range(k):
-                    b = b_row[ox]
-                    if b < 0:
-                        continue
-                    dist = np.float32(0)
-                    for c in range(C):
-                        t = planes[c, y + oy, x + ox] - planes[c, y + r, x + r]
-                        dist += t * t
-                    hist[b] += np.exp(dist * colour_factor) * spatial[oy, ox]
+                    exponent[ox] = 0
+                for c in range(C):
+                    centre = planes[c, y + r, x + r]
+                    for ox in range(k):
+                        t = planes[c, yy, np.uint64(x + ox)] - centre
+                        exponent[ox] += t * t
+                for ox in range(k):
+                    exponent[ox] *= colour_factor
+                _exp(exponent, weight, powers, k)
+                for ox in range(k):
+                    b = bins[yy, np.uint64(x + ox)]
+                    if b >= 0:
+                        hist[b] += weight[ox] * spatial[oy, ox]
             total = np.float32(0)
             for b in range(n_bins):
                 total += hist[b]
