@@ -224,18 +224,20 @@ def sgm(cost: np.ndarray, left: np.ndarray | None = None, right: np.ndarray | No
     p2 = _real(p2, "p2", p1)
     dirs = _directions(paths)
     impl = resolve(impl, IMPLS, fallback="fast")
-    p2maps = {None: p2}
     if adaptive_p2:
         if left is None:
             raise ValueError("adaptive_p2=True needs the left image: pass left (H, W) or (H, W, 3)")
         left = as_image(left, "left")
         if left.shape[:2] != (H, W):
             raise ValueError(f"left has size {left.shape[:2]} but cost has (H, W) = {(H, W)}")
-        p2maps.update({r: m.astype(cost.dtype) for r, m in _p2_maps(left, dirs, p1, p2, H, W).items()})
     if impl == "compiled":
         from ._compiled import sgm as _compiled
 
-        return _compiled.sgm(cost, dirs, p1, p2maps)                # divided by len(dirs) there
+        p2_stack = _compiled.p2_stack(left if adaptive_p2 else None, dirs, p1, p2, (H, W), cost.dtype)
+        return _compiled.sgm(cost, dirs, p1, p2_stack)                # divided by len(dirs) there
+    p2maps = {None: p2}
+    if adaptive_p2:
+        p2maps.update({r: m.astype(cost.dtype) for r, m in _p2_maps(left, dirs, p1, p2, H, W).items()})
     if impl == "plain":
         total = sum(_path_plain(cost, r, p1, p2maps.get(r, p2)) for r in dirs)
     else:

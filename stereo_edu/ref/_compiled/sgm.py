@@ -154,15 +154,38 @@ def sgm8(cost, use, p1, p2, scale):
     return total
 
 
-def sgm(cost: np.ndarray, dirs, p1: float, p2maps: dict) -> np.ndarray:
+@numba.njit(cache=True, parallel=True, nogil=True)
+def _adaptive_p2(grey, p1, p2, use, out):
+    """``out[k]`` for the directions ``use`` marks: ``max(p1, p2 / max(1, |grey(p) - grey(p - r)|))``,
+    in float64 as :func:`stereo_edu.ref.sgm._p2_maps` computes it, with ``p2`` where ``p - r`` is
+    outside; ``p2`` for the other directions."""
+    n, H, W = out.shape
+    for y in numba.prange(H):
+        for k in range(n):
+            dy, dx = ORDER[k]
+            for x in range(W):
+                diff = 1.0
+                if use[k] and 0 <= y - dy < H and 0 <= x - dx < W:
+                    diff = abs(grey[y, x] - grey[y - dy, x - dx])
+                out[k, y, x] = max(p1, p2 / max(diff, 1.0))
+
+
+def p2_stack(left, dirs, p1: float, p2: float, shape, dtype) -> np.ndarray:
+    """(8, H, W) P2 of each direction of ORDER: ``p2`` everywhere, or with a checked ``left`` image
+    (H, W, C) the adaptive P2 of :func:`stereo_edu.ref.sgm.sgm` on the directions ``dirs``."""
+    out = np.empty((len(ORDER), *shape), dtype)
+    if left is None:
+        out[:] = p2
+    else:
+        grey = left.mean(axis=2, dtype=np.float64) * 255        # as ref.sgm._p2_maps
+        _adaptive_p2(grey, p1, p2, np.array([r in dirs for r in ORDER]), out)
+    return out
+
+
+def sgm(cost: np.ndarray, dirs, p1: float, p2: np.ndarray) -> np.ndarray:
     """``(1 / n) sum_r L_r`` over the ``n`` directions ``dirs`` of the caller's checked float32 or
-    float64 ``cost`` (D, H, W).  ``p2maps`` maps a direction to its (H, W) P2 map, and None to the
-    scalar P2 of the others.
+    float64 ``cost`` (D, H, W), with :func:`p2_stack`'s ``p2`` (8, H, W) in the cost's dtype.
     """
-    D, H, W = cost.shape
-    p2 = np.empty((len(ORDER), H, W), cost.dtype)
-    for k, r in enumerate(ORDER):
-        p2[k] = p2maps.get(r, p2maps[None])
     use = np.array([r in dirs for r in ORDER])
     dtype = cost.dtype.type
     return sgm8(np.ascontiguousarray(cost), use, dtype(p1), p2, dtype(1 / len(dirs)))
