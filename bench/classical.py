@@ -12,6 +12,7 @@ from run to run: compare the ratios, which are taken within one run.
 from __future__ import annotations
 
 import argparse
+import functools
 
 import cv2
 import numpy as np
@@ -22,8 +23,8 @@ from stereo_edu._checks import check_pair
 from stereo_edu.peers import opencv_sgbm
 from stereo_edu.pipeline import BEST_CLASSICAL
 from stereo_edu.ref import aggregate as agg
-from stereo_edu.ref import cost as ref_cost
 from stereo_edu.ref import disparity as ref_disp
+from stereo_edu.ref import fused
 from stereo_edu.ref.cost import ad
 from stereo_edu.ref.disparity import fill_holes
 
@@ -80,13 +81,17 @@ def main() -> None:
               f"{speedup:.1f}x faster (target >= 5x) {'ok' if speedup >= 5 else 'MISSED'}")
 
     cost, method, kwargs = BEST_CLASSICAL["cost"], BEST_CLASSICAL["method"], BEST_CLASSICAL["params"]
-    best = lambda: se.match(s.left, s.right, s.max_disp, cost=cost, method=method, **kwargs)  # noqa: E731
     peer = lambda: fill_holes(opencv_sgbm(s.left, s.right, s.max_disp))                        # noqa: E731
-    ratio, t_best, t_peer = paired_ratio(best, peer, max(rep, 5))
-    print(f"\nbest pipeline ({cost} + {method}, {kwargs}): {1e3 * t_best:.0f} ms; "
-          f"OpenCV SGBM + fill {1e3 * t_peer:.0f} ms: {ratio:.1f}x, median of {max(rep, 5)} paired runs "
-          f"(target <= 5x) {'ok' if ratio <= 5 else 'MISSED'}")
-    print("where the pipeline's time goes (each stage alone, median of", rep, "runs):")
+    for fuse in (True, False):
+        best = functools.partial(se.match, s.left, s.right, s.max_disp, cost=cost, method=method, fuse=fuse,
+                                 **kwargs)
+        ratio, t_best, t_peer = paired_ratio(best, peer, max(rep, 5))
+        how = "fused (se.match's default)" if fuse else "stage by stage (fuse=False)"
+        target = f"(target <= 5x) {'ok' if ratio <= 5 else 'MISSED'}" if fuse else ""
+        print(f"\nbest pipeline ({cost} + {method}, {kwargs}), {how}: {1e3 * t_best:.0f} ms; "
+              f"OpenCV SGBM + fill {1e3 * t_peer:.0f} ms: {ratio:.1f}x, median of {max(rep, 5)} paired runs "
+              f"{target}")
+    print("where the fused pipeline's time goes (each stage alone, median of", rep, "runs):")
     for name, t in pipeline_stages(s, rep):
         print(f"  {name:34s} {1e3 * t:7.1f} ms  {t / t_peer:5.2f}x SGBM + fill")
 
@@ -95,9 +100,8 @@ def pipeline_stages(s, rep: int) -> list[tuple[str, float]]:
     """The stages of :data:`BEST_CLASSICAL` as ``se.match`` runs them, each timed on its own input."""
     p = BEST_CLASSICAL["params"]
     left, right = check_pair(s.left, s.right)
-    volume = ref_cost.ad_census(left, right, s.max_disp)
-    aggregated = agg.sgm(volume, left, p1=p["p1"], p2=p["p2"], adaptive_p2=p["adaptive_p2"])
-    disp, disp_right = ref_disp.wta_both_views(aggregated)
+    sgm_params = dict(p1=p["p1"], p2=p["p2"], adaptive_p2=p["adaptive_p2"])
+    disp, disp_right = fused.ad_census_sgm(s.left, s.right, s.max_disp, **sgm_params)
     checked = ref_disp.lr_check(disp, disp_right)
     speckled = ref_disp.remove_speckles(checked, max_size=p["speckles"])
     filled = fill_holes(speckled)
@@ -109,10 +113,8 @@ def pipeline_stages(s, rep: int) -> list[tuple[str, float]]:
                            "update pipeline_stages")
     stages = [
         ("check and convert the pair", lambda: check_pair(s.left, s.right)),
-        ("ad-census cost", lambda: ref_cost.ad_census(left, right, s.max_disp)),
-        ("sgm, 8 paths, adaptive P2", lambda: agg.sgm(volume, left, p1=p["p1"], p2=p["p2"],
-                                                      adaptive_p2=p["adaptive_p2"])),
-        ("winner-take-all, both views", lambda: ref_disp.wta_both_views(aggregated)),
+        ("ad-census + sgm + wta, both views", lambda: fused.ad_census_sgm(s.left, s.right, s.max_disp,
+                                                                           **sgm_params)),
         ("left-right check", lambda: ref_disp.lr_check(disp, disp_right)),
         ("speckles", lambda: ref_disp.remove_speckles(checked, max_size=p["speckles"])),
         ("fill holes", lambda: fill_holes(speckled)),

@@ -15,6 +15,8 @@ from ._checks import check_cost_images, check_pair
 from .ref import aggregate as ref_aggregate
 from .ref import cost as ref_cost
 from .ref import disparity as ref_disparity
+from .ref import fused
+from .ref._numba import available as numba_available
 
 __all__ = ["cost_volume", "aggregate", "match", "select", "refine", "BEST_CLASSICAL"]
 
@@ -107,7 +109,7 @@ def aggregate(cost, left, right=None, *, method: str = "box", **params) -> np.nd
 
 def match(left, right, max_disp: int, *, method: str = "box", cost: str | None = None, subpixel: bool = False,
           lr_check: bool = False, speckles: int = 0, fill: bool = False, cost_params: dict | None = None,
-          **params) -> np.ndarray:
+          fuse: bool = True, **params) -> np.ndarray:
     """Disparity map of a rectified pair.
 
     Parameters
@@ -133,6 +135,12 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
         weighted median over the filled pixels.
     cost_params : dict, optional
         Options of the cost.
+    fuse : bool
+        Where one compiled pass computes what the stages would (cost ``"ad-census"``,
+        method ``"sgm"``, uint8 images, no ``subpixel``, Numba installed), run it:
+        :func:`stereo_edu.ref.fused.ad_census_sgm`, several times faster, with the
+        same disparities but where two hypotheses tie to float32 rounding.  False
+        runs the stages one by one, as the chapters show them.
     **params
         Options of the method.
 
@@ -156,6 +164,9 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
            [2., 2., 2., 2., 2., 2., 2., 2., 2., 2., 2.]], dtype=float32)
     """
     registry.check_method(method)             # fail on a bad name before any work
+    if not isinstance(fuse, (bool, np.bool_)):
+        raise ValueError(f"fuse must be True or False, got {fuse!r}")
+    raw = (left, right)
     left, right = check_pair(left, right)     # convert once; later checks are cheap on float32
     matcher = registry.get_matcher(method)
     if matcher is not None:
@@ -166,11 +177,24 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
                              "does not apply (speckles and fill do)")
         registry.check_params(matcher, "method", method, params, skip=3)
         disp = matcher(left, right, max_disp, **params)
+    elif fuse and _fusable(raw, cost, method, subpixel, cost_params or {}, params):
+        disp, disp_right = fused.ad_census_sgm(*raw, max_disp, **(cost_params or {}), **params)
+        if lr_check:
+            disp = ref_disparity.lr_check(disp, disp_right)
     else:
         volume = cost_volume(left, right, max_disp, cost=cost or "ad", **(cost_params or {}))
         volume = aggregate(volume, left, right, method=method, **params)
         disp = select(volume, subpixel=subpixel, lr_check=lr_check)
     return refine(disp, left, speckles=speckles, fill=fill)
+
+
+def _fusable(raw, cost, method, subpixel, cost_params, params) -> bool:
+    """Whether :func:`stereo_edu.ref.fused.ad_census_sgm` gives what the stages would (else they run,
+    and report any bad option)."""
+    return (cost == "ad-census" and method == "sgm" and not subpixel and numba_available()
+            and all(getattr(image, "dtype", None) == np.uint8 for image in raw)
+            and set(cost_params) <= {"radius", "lambda_census", "lambda_ad"}
+            and set(params) <= {"p1", "p2", "paths", "adaptive_p2"})
 
 
 def select(volume: np.ndarray, *, subpixel: bool = False, lr_check: bool = False) -> np.ndarray:

@@ -310,3 +310,13 @@ def test_torch_option_errors(call, match):
     left = right = torch.zeros(2, 3, 5, 7)
     with pytest.raises(ValueError, match=match):
         call(left, right)
+
+
+@pytest.mark.parametrize("channels", [1, 3])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_grey_is_the_channel_mean_to_the_bit(rng, channels, dtype):
+    from stereo_edu.ref.cost import _grey
+
+    image = rng.random((31, 47, channels), dtype=np.float32)
+    np.testing.assert_array_equal(_grey(image, dtype), image.mean(axis=2, dtype=dtype))
+    assert _grey(image).dtype == np.float32

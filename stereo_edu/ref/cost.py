@@ -46,9 +46,18 @@ def _check_number(value, name: str, lo: float, hi: float | None = None) -> float
     return float(value)
 
 
-def _grey(image: np.ndarray) -> np.ndarray:
-    """(H, W, C) float -> (H, W), the mean over the channels, in the image's dtype."""
-    return np.ascontiguousarray(image.mean(axis=2, dtype=image.dtype))
+def _grey(image: np.ndarray, dtype=None) -> np.ndarray:
+    """(H, W, C) float -> (H, W), the mean over the channels in ``dtype`` (the image's by default).
+
+    The channels added in order, then divided by C: what ``image.mean(axis=2, dtype=dtype)``
+    computes for C <= 3, to the bit, without its strided reduction (10x faster).
+    """
+    dtype = np.dtype(dtype or image.dtype)
+    total = image[:, :, 0].astype(dtype)
+    for c in range(1, image.shape[2]):
+        total += image[:, :, c]
+    total /= dtype.type(image.shape[2])
+    return total
 
 
 def ad(left: np.ndarray, right: np.ndarray, max_disp: int, *, impl: str = "auto") -> np.ndarray:

@@ -18,6 +18,7 @@ import numpy as np
 
 from .._checks import as_image, check_volume
 from ._numba import resolve
+from .cost import _grey
 
 __all__ = ["sgm", "DIRECTIONS_4", "DIRECTIONS_8", "DEFAULT_P1", "DEFAULT_P2"]
 
@@ -56,7 +57,7 @@ def _directions(paths) -> tuple[tuple[int, int], ...]:
 
 def _p2_maps(left, dirs, p1: float, p2: float, H: int, W: int) -> dict:
     """Per direction, ``P2(p) = max(P1, P2 / max(1, 255 |I(p) - I(p - r)|))`` as an (H, W) map."""
-    grey = left.mean(axis=2, dtype=np.float64) * 255                # (H, W), in grey levels
+    grey = _grey(left, np.float64) * 255                # (H, W), in grey levels
     maps = {}
     for dy, dx in dirs:
         diff = np.ones((H, W))                     # where p - r is outside, P2 is never used

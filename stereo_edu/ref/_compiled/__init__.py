@@ -2,8 +2,10 @@
 
 :mod:`.sgm` runs SGM's path recursion; :mod:`.cost` fills the census, AD and
 AD-Census volumes; :mod:`.disparity` holds winner-take-all for either view and
-the map refinements (speckles, hole filling, weighted median).  The tests hold
-each equal to its NumPy twin.  The modules of :mod:`stereo_edu.ref` import these
+the map refinements (speckles, hole filling, weighted median); :mod:`.fused`
+runs AD-Census, SGM and winner-take-all as one pass without volumes
+(:mod:`stereo_edu.ref.fused`).  The tests hold each equal to its NumPy twin, or
+the fused pass to the stages it replaces.  The modules of :mod:`stereo_edu.ref` import these
 only when a compiled path runs, so ``import stereo_edu`` compiles nothing; the
 first call compiles (a few seconds) and caches the machine code on disk
 (``__pycache__``), so later processes start at once.

@@ -15,6 +15,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from ..cost import _grey
+
 #: Order of the eight SGM directions (dy, dx) in the ``p2`` stack the kernels take:
 #: the forward pass (top row first) runs the first four, the backward pass the others.
 ORDER = ((0, 1), (1, -1), (1, 0), (1, 1), (0, -1), (-1, 1), (-1, 0), (-1, -1))
@@ -177,7 +179,7 @@ def p2_stack(left, dirs, p1: float, p2: float, shape, dtype) -> np.ndarray:
     if left is None:
         out[:] = p2
     else:
-        grey = left.mean(axis=2, dtype=np.float64) * 255        # as ref.sgm._p2_maps
+        grey = _grey(left, np.float64) * 255        # as ref.sgm._p2_maps
         _adaptive_p2(grey, p1, p2, np.array([r in dirs for r in ORDER]), out)
     return out
 

@@ -1,0 +1,237 @@
+"""AD-Census, SGM and winner-take-all of both views in one compiled pass (:mod:`stereo_edu.ref.fused`).
+
+The stages of the best classical pipeline, run one by one, hand each other
+(D, H, W) float32 volumes of 90 MiB on Motorcycle: the cost, then four paths'
+sums per half of SGM, then their total, which winner-take-all reads once more.
+Here every row lives in a (W, D) layout, where the D costs of a pixel are
+contiguous (as in OpenCV's SGBM): each half of SGM computes its rows' costs
+itself, from 8-bit images through two small tables, runs its four paths along
+them and keeps only their sum, and a last parallel pass adds the halves and
+takes both views' argmin without writing the total.  The SGM arithmetic is that
+of :mod:`.sgm`, in the same order, so on the same cost the disparities are
+equal to the bit (the tests hold them so).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from .cost import _popcount
+from .sgm import _DX
+
+#: As in :mod:`.sgm`: no NaN reaches these loops; ``min`` may become vector instructions.
+_jit = numba.njit(cache=True, nogil=True, fastmath={"nnan", "nsz"})
+
+
+@_jit
+def _row_inputs(words, image, y, wt, it, reverse):
+    """Row ``y`` of (H, W, n_words) census ``words`` and (H, W, C) uint8 ``image`` into (n_words, W)
+    ``wt`` and (C, W) int16 ``it``, reversed along x if ``reverse`` (then ``t[W - 1 - x'] = row[x']``,
+    so that ``row[x - d]`` is ``t[W - 1 - x + d]``, a read forward in d)."""
+    H, W, n_words = words.shape
+    C = image.shape[2]
+    for x in range(W):
+        xt = W - 1 - x if reverse else x
+        for k in range(n_words):
+            wt[k, xt] = words[y, x, k]
+        for c in range(C):
+            it[c, xt] = image[y, x, c]
+
+
+@_jit
+def _cost_row(wl, wr, il, ir, table, invalid, hamming, total, out):
+    """``out[x, d]`` (W, D): AD-Census of one row, ``invalid`` where ``x < d``.
+
+    ``wl`` (n_words, W) and ``il`` (C, W) hold the left row, ``wr`` and ``ir`` the right one
+    reversed (:func:`_row_inputs`); the Hamming distance ``h`` and the AD sum ``s = sum_c |l - r|``
+    are integers, and the cost is ``table[h, s]``; ``hamming``, ``total`` (D,) int16 scratch.
+    The right row is read at ``start + d``, unsigned: a signed index may be negative for all
+    the compiler knows, and wrapping it around at every read would cost more than the work.
+    """
+    W, D = out.shape
+    n_words, C = wl.shape[0], il.shape[0]
+    flat, stride = table.ravel(), table.shape[1]
+    for x in range(W):
+        n, start = min(D, x + 1), np.uint64(W - 1 - x)
+        a = wl[0, x]
+        for d in range(n):
+            hamming[d] = np.int16(_popcount(a ^ wr[0, start + np.uint64(d)]))
+        for k in range(1, n_words):
+            a = wl[k, x]
+            for d in range(n):
+                hamming[d] += np.int16(_popcount(a ^ wr[k, start + np.uint64(d)]))
+        a = il[0, x]
+        for d in range(n):
+            total[d] = abs(a - ir[0, start + np.uint64(d)])
+        for c in range(1, C):
+            a = il[c, x]
+            for d in range(n):
+                total[d] += abs(a - ir[c, start + np.uint64(d)])
+        for d in range(n):
+            out[x, d] = flat[np.int32(hamming[d]) * stride + np.int32(total[d])]
+        for d in range(n, D):
+            out[x, d] = invalid
+
+
+#: The loops below index whole 2-D arrays, never slices: taking a view is cheap, but its reference
+#: count is an atomic operation, which at every pixel costs more than the pixel's arithmetic.
+
+@_jit
+def _step(c, x, prev, xp, cur, jump, p1, m):
+    """Eq. 13 at pixel ``x`` of a row: ``cur[x, d + 1] = c[x, d] + min(prev[xp, d + 1], jump,
+    min(prev[xp, d], prev[xp, d + 2]) + p1) - m``, rows of ``prev``, ``cur`` with guards at both ends."""
+    for d in range(c.shape[1]):
+        cur[x, d + 1] = c[x, d] + min(min(prev[xp, d + 1], jump), min(prev[xp, d], prev[xp, d + 2]) + p1) - m
+
+
+@_jit
+def _start(c, x, cur):
+    """``cur[x, d + 1] = c[x, d]``: a path starts at pixel x."""
+    for d in range(c.shape[1]):
+        cur[x, d + 1] = c[x, d]
+
+
+@_jit
+def _min_at(bits, x):
+    """Minimum over row ``x`` of (W, D + 2) ``bits``: non-negative float32 seen as int32, which order
+    them alike (a float min reduction does not vectorise, an integer one does)."""
+    mn = bits[x, 0]
+    for d in range(1, bits.shape[1]):
+        mn = min(mn, bits[x, d])
+    return mn
+
+
+@_jit
+def _horizontal(cost, L, p2row, p1, forward, acc, add, scratch):
+    """The path along the row (W, D) ``cost``: ``L`` (W, D + 2) with infinite guard columns;
+    ``acc`` (W, D) gets L_r added (or assigned, if not ``add``).  ``scratch`` (1,) float32."""
+    W, D = cost.shape
+    bits, mb = L.view(np.int32), scratch.view(np.int32)
+    x0, x1, step = (0, W, 1) if forward else (W - 1, -1, -1)
+    _start(cost, x0, L)
+    mb[0] = _min_at(bits, x0)
+    for x in range(x0 + step, x1, step):
+        m = scratch[0]
+        _step(cost, x, L, x - step, L, m + p2row[x], p1, m)
+        mb[0] = _min_at(bits, x)
+    _accumulate(L, acc, add)
+
+
+@_jit
+def _accumulate(L, acc, add):
+    W, D = acc.shape
+    for x in range(W):
+        if add:
+            for d in range(D):
+                acc[x, d] += L[x, d + 1]
+        else:
+            for d in range(D):
+                acc[x, d] = L[x, d + 1]
+
+
+@_jit
+def _vertical(cost, prev, cur, m_prev, m_cur, p2row, p1, dx, first, acc, add):
+    """A path entering the row from ``(y - dy, x - dx)``: ``prev``, ``cur`` (W, D + 2) its L_r on the
+    previous and this row (infinite guard columns), ``m_prev``, ``m_cur`` (W,) their minima over d."""
+    W, D = cost.shape
+    bits, m_bits = cur.view(np.int32), m_cur.view(np.int32)
+    for x in range(W):
+        xp = x - dx
+        if first or xp < 0 or xp >= W:              # a path starts where p - r is outside
+            _start(cost, x, cur)
+        else:
+            m = m_prev[xp]
+            _step(cost, x, prev, xp, cur, m + p2row[x], p1, m)
+        m_bits[x] = _min_at(bits, x)
+    _accumulate(cur, acc, add)
+
+
+@_jit
+def _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, backward,
+          out):
+    """Sum of four paths' L_r, (H, W, D) ``out``: ORDER[0:4] from the top row down, ORDER[4:8] up."""
+    H, W, D = out.shape
+    n_words, C = words_l.shape[2], image_l.shape[2]
+    k0 = 4 if backward else 0
+    wl, wr = np.empty((n_words, W), np.uint64), np.empty((n_words, W), np.uint64)
+    il, ir = np.empty((C, W), np.int16), np.empty((C, W), np.int16)
+    hamming, total = np.empty(D, np.int16), np.empty(D, np.int16)
+    cost = np.empty((W, D), np.float32)
+    L = np.full((W, D + 2), np.inf, np.float32)
+    rows = np.full((2, 3, W, D + 2), np.inf, np.float32)
+    m = np.empty((2, 3, W), np.float32)
+    scratch = np.empty(1, np.float32)
+    for i in range(H):
+        y = H - 1 - i if backward else i
+        _row_inputs(words_l, image_l, y, wl, il, False)
+        _row_inputs(words_r, image_r, y, wr, ir, True)
+        _cost_row(wl, wr, il, ir, table, invalid, hamming, total, cost)
+        acc = out[y]
+        add = False
+        if use[k0]:
+            _horizontal(cost, L, p2[k0, y], p1, not backward, acc, add, scratch)
+            add = True
+        for j in range(3):
+            k = k0 + 1 + j
+            if use[k]:
+                _vertical(cost, rows[i % 2, j], rows[1 - i % 2, j], m[i % 2, j], m[1 - i % 2, j],
+                          p2[k, y], p1, _DX[k], i == 0, acc, add)
+                add = True
+        if not add:                                 # no path of this half is used
+            acc[:] = 0
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def sgm_wta(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, scale, forward, backward):
+    """Winner-take-all disparities of both views, (H, W) float32 each, of ``scale * sum_r L_r``.
+
+    ``forward``, ``backward`` (H, W, D) float32 scratch for the halves' sums (the caller's, so that
+    NumPy's allocator gives them huge pages).  Ties go to the smallest d, as ``np.argmin``.
+    """
+    H, W, D = forward.shape
+    for h in numba.prange(2):
+        _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, h == 1,
+              forward if h == 0 else backward)
+    disp_l, disp_r = np.zeros((H, W), np.float32), np.zeros((H, W), np.float32)
+    for y in numba.prange(H):
+        s = np.empty(D, np.float32)
+        bits = s.view(np.int32)                     # non-negative floats: the int32 order is theirs
+        best_r = np.full(W, np.inf, np.float32)     # the right view, reversed along x:
+        arg_r = np.zeros(W, np.int32)               # [W - 1 - x'] for the right pixel x'
+        for x in range(W):
+            for d in range(D):
+                s[d] = (forward[y, x, d] + backward[y, x, d]) * scale
+            mn = bits[0]
+            for d in range(1, D):
+                mn = min(mn, bits[d])
+            for d in range(D):                      # the first minimum, as np.argmin
+                if bits[d] == mn:
+                    disp_l[y, x] = d
+                    break
+            start = W - 1 - x                       # right pixel x - d is [start + d]
+            for d in range(min(D, x + 1)):
+                v, b = s[d], best_r[start + d]
+                arg_r[start + d] = d if v < b else arg_r[start + d]   # strictly: ties keep the smaller d
+                best_r[start + d] = min(v, b)
+        for x in range(W):
+            disp_r[y, x] = arg_r[W - 1 - x]
+    return disp_l, disp_r
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def ad_census_volume(words_l, words_r, image_l, image_r, table, invalid, out):
+    """The cost :func:`sgm_wta` computes, written into a (D, H, W) ``out``: the tests' reference."""
+    D, H, W = out.shape
+    n_words, C = words_l.shape[2], image_l.shape[2]
+    for y in numba.prange(H):
+        wl, wr = np.empty((n_words, W), np.uint64), np.empty((n_words, W), np.uint64)
+        il, ir = np.empty((C, W), np.int16), np.empty((C, W), np.int16)
+        hamming, total = np.empty(D, np.int16), np.empty(D, np.int16)
+        cost = np.empty((W, D), np.float32)
+        _row_inputs(words_l, image_l, y, wl, il, False)
+        _row_inputs(words_r, image_r, y, wr, ir, True)
+        _cost_row(wl, wr, il, ir, table, invalid, hamming, total, cost)
+        for d in range(D):
+            for x in range(W):
+                out[d, y, x] = cost[x, d]

@@ -1,0 +1,144 @@
+"""AD-Census, SGM and winner-take-all of both views as one compiled pass, for 8-bit images.
+
+The best classical pipeline (:data:`stereo_edu.pipeline.BEST_CLASSICAL`) runs
+:func:`~stereo_edu.ref.cost.ad_census`, :func:`~stereo_edu.ref.sgm.sgm` and
+:func:`~stereo_edu.ref.disparity.wta_both_views` one after the other, each
+reading and writing whole (D, H, W) volumes.  :func:`ad_census_sgm` computes the
+same disparities without any of those volumes (:mod:`stereo_edu.ref._compiled.fused`
+says how), and ``se.match`` takes it where it applies.
+
+One thing differs, the rounding of the cost.  On 8-bit images the AD term is
+``s / (255 C)`` for an integer ``s = sum_c |l_c - r_c|`` and the census term a
+Hamming distance ``k / n_bits``, so each robust term ``1 - exp(-c / lambda)``
+is looked up in a table computed once in float64; the stages one by one compute
+the AD term in float32 and may round it differently in its last bit
+(:func:`ad_census_8bit` gives the fused cost as a volume: the tests hold it
+within 2e-7 of :func:`~stereo_edu.ref.cost.ad_census`, and
+:func:`ad_census_sgm` equal to the stages run on it).  A disparity can therefore
+differ where two hypotheses tie to float32 precision.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._checks import check_max_disp, check_pair, check_radius
+from . import cost as _cost
+from . import sgm as _sgm
+from ._numba import available
+
+__all__ = ["eight_bit", "ad_census_8bit", "ad_census_sgm"]
+
+
+def eight_bit(image: np.ndarray) -> np.ndarray | None:
+    """The 8-bit levels (uint8, same shape) of a checked float image, or None if a value is off that grid.
+
+    ``image`` as :func:`stereo_edu._checks.as_image` returns it: a uint8 image becomes
+    ``k / 255`` there, so its levels come back exactly.
+    """
+    levels = np.rint(image * np.float32(255))
+    if not np.array_equal(levels / np.float32(255), image):
+        return None
+    return levels.astype(np.uint8)
+
+
+def _inputs(left, right, max_disp, radius, lambda_census, lambda_ad):
+    """Checked pair as (float32, uint8 levels) of each view, and the cost's tables."""
+    lambda_census = _cost._check_number(lambda_census, "lambda_census", 0)
+    lambda_ad = _cost._check_number(lambda_ad, "lambda_ad", 0)
+    raw = (left, right)
+    left, right = check_pair(left, right)
+    levels = [np.asarray(r).reshape(c.shape) if getattr(r, "dtype", None) == np.uint8 else eight_bit(c)
+              for r, c in zip(raw, (left, right), strict=True)]
+    for name, lv in zip(("left", "right"), levels, strict=True):
+        if lv is None:
+            raise ValueError(f"{name} must be an 8-bit image (uint8, or float with values k / 255) for "
+                             "the fused path; run the stages one by one (se.match(..., fuse=False))")
+    H, W, C = left.shape
+    max_disp = check_max_disp(max_disp, W)
+    radius = check_radius(radius, (H, W))
+    words = [_cost._census_words(_cost._grey(image), radius, "compiled") for image in (left, right)]
+    n_bits = len(_cost._window_offsets(radius))
+    rho_census = _cost._hamming_table(n_bits, np.float32)
+    _cost._rho(rho_census, lambda_census)
+    rho_ad = (1 - np.exp(-np.arange(255 * C + 1) / (255.0 * C) / lambda_ad)).astype(np.float32)
+    scale = np.float32(1 / ((1 - np.exp(-1 / lambda_census)) + (1 - np.exp(-1 / lambda_ad))))
+    table = np.minimum((rho_census[:, None] + rho_ad) * scale, np.float32(1))   # as ad_census, in float32
+    return left, right, max_disp, (*words, *levels), (table, np.float32(_cost.INVALID))
+
+
+def _need_numba() -> None:
+    if not available():
+        raise ModuleNotFoundError("the fused AD-Census + SGM pass needs Numba (pip install numba); "
+                                  "se.match(..., fuse=False) runs the stages without it")
+
+
+def ad_census_8bit(left, right, max_disp: int, *, radius: int = 3, lambda_census: float = 0.3,
+                   lambda_ad: float = 0.1) -> np.ndarray:
+    """The AD-Census volume as :func:`ad_census_sgm` computes it, by table (8-bit images only).
+
+    Same parameters and result as :func:`stereo_edu.ref.cost.ad_census`, to float32 rounding.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> right = rng.integers(0, 256, (6, 20, 3), dtype=np.uint8)
+    >>> left = np.roll(right, 3, axis=1)
+    >>> exact = _cost.ad_census(left, right, 8, radius=1)
+    >>> bool(np.abs(ad_census_8bit(left, right, 8, radius=1) - exact).max() < 2e-7)
+    True
+    """
+    _need_numba()
+    from ._compiled.fused import ad_census_volume
+
+    left, right, max_disp, inputs, tables = _inputs(left, right, max_disp, radius, lambda_census, lambda_ad)
+    H, W, _ = left.shape
+    out = np.empty((max_disp, H, W), np.float32)
+    ad_census_volume(*inputs, *tables, out)
+    return out
+
+
+def ad_census_sgm(left, right, max_disp: int, *, radius: int = 3, lambda_census: float = 0.3,
+                  lambda_ad: float = 0.1, p1: float = _sgm.DEFAULT_P1, p2: float = _sgm.DEFAULT_P2, paths=8,
+                  adaptive_p2: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Winner-take-all disparities of both views after AD-Census and SGM, in one compiled pass.
+
+    Parameters
+    ----------
+    left, right : (H, W) or (H, W, 3) ndarray
+        An 8-bit rectified pair: uint8, or float whose values are all ``k / 255``.
+    max_disp : int
+        Disparities ``0 .. max_disp - 1``.
+    radius, lambda_census, lambda_ad
+        The cost's, as in :func:`stereo_edu.ref.cost.ad_census`.
+    p1, p2, paths, adaptive_p2
+        SGM's, as in :func:`stereo_edu.ref.sgm.sgm`.
+
+    Returns
+    -------
+    disp_left, disp_right : (H, W) float32 ndarray
+        ``wta_both_views(sgm(ad_census(left, right, ...), left, ...))``: integer
+        disparities of the left and of the right view (ties to the smaller d).
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> right = rng.integers(0, 256, (9, 24, 3), dtype=np.uint8)
+    >>> left = np.roll(right, 3, axis=1)          # left[x] = right[x - 3]
+    >>> disp, disp_right = ad_census_sgm(left, right, 6, radius=1)
+    >>> disp[:, 3:].min(), disp[:, 3:].max()
+    (np.float32(3.0), np.float32(3.0))
+    """
+    _need_numba()
+    from ._compiled.fused import sgm_wta
+    from ._compiled.sgm import ORDER, p2_stack
+
+    left, right, max_disp, inputs, tables = _inputs(left, right, max_disp, radius, lambda_census, lambda_ad)
+    H, W, _ = left.shape
+    p1 = _sgm._real(p1, "p1", 0.0)
+    p2 = _sgm._real(p2, "p2", p1)
+    dirs = _sgm._directions(paths)
+    p2s = p2_stack(left if adaptive_p2 else None, dirs, p1, p2, (H, W), np.float32)
+    use = np.array([r in dirs for r in ORDER])
+    forward, backward = (np.empty((H, W, max_disp), np.float32) for _ in range(2))
+    return sgm_wta(*inputs, *tables, use, np.float32(p1), p2s, np.float32(1 / len(dirs)), forward, backward)

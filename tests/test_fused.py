@@ -1,0 +1,146 @@
+"""The fused AD-Census + SGM + winner-take-all pass against the stages run one by one."""
+
+import numpy as np
+import pytest
+
+import stereo_edu as se
+from stereo_edu._checks import check_pair
+from stereo_edu.pipeline import BEST_CLASSICAL
+from stereo_edu.ref import fused
+from stereo_edu.ref.cost import INVALID, ad_census
+from stereo_edu.ref.disparity import wta_both_views
+from stereo_edu.ref.sgm import sgm
+
+pytest.importorskip("numba")
+
+
+def _pair(rng, shape, shift=3):
+    right = rng.integers(0, 256, shape, dtype=np.uint8)
+    return np.roll(right, shift, axis=1), right
+
+
+def _stages(left, right, max_disp, cost_params, sgm_params):
+    """The stages one by one on the fused pass's own cost."""
+    volume = fused.ad_census_8bit(left, right, max_disp, **cost_params)
+    return wta_both_views(sgm(volume, check_pair(left, right)[0], **sgm_params, impl="compiled"))
+
+
+@pytest.mark.parametrize("shape, max_disp, radius", [((9, 14, 3), 5, 1), ((7, 23), 8, 2),
+                                                     ((11, 17, 3), 17, 4), ((2, 6, 3), 6, 1),
+                                                     ((6, 2, 3), 1, 1)])
+@pytest.mark.parametrize("lambdas", [(0.3, 0.1), (30.0, 10.0)])
+def test_table_cost_is_ad_census_to_float32_rounding(rng, shape, max_disp, radius, lambdas):
+    """Within 1e-6: the stages compute ``1 - exp(-AD / lambda)`` in float32, which loses digits
+    when ``AD / lambda`` is small (lambda 10: up to 8e-7), the table computes it in float64."""
+    left, right = _pair(rng, shape)
+    kw = dict(radius=radius, lambda_census=lambdas[0], lambda_ad=lambdas[1])
+    got = fused.ad_census_8bit(left, right, max_disp, **kw)
+    want = ad_census(left, right, max_disp, **kw)
+    assert got.shape == want.shape and got.dtype == np.float32
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-6 if lambdas[1] > 1 else 2.5e-7)
+    for d in range(max_disp):                                   # the same invalid region, exactly
+        assert np.all(got[d, :, :d] == INVALID)
+
+
+SGM_OPTIONS = [dict(p1=0.2, p2=10.0, adaptive_p2=True), dict(p1=0.05, p2=0.5), dict(p1=0.1, p2=1.0, paths=4),
+               dict(p1=0.1, p2=2.0, paths=[(0, 1)], adaptive_p2=True), dict(paths=[(-1, 0), (1, 1)])]
+
+
+@pytest.mark.parametrize("shape, max_disp", [((12, 19, 3), 6), ((9, 8), 8), ((2, 7, 3), 4), ((5, 2, 3), 1),
+                                             ((4, 3), 3)])
+@pytest.mark.parametrize("sgm_params", SGM_OPTIONS)
+def test_fused_equals_the_stages_on_its_cost(rng, shape, max_disp, sgm_params):
+    left, right = _pair(rng, shape, shift=2)
+    got = fused.ad_census_sgm(left, right, max_disp, radius=1, **sgm_params)
+    want = _stages(left, right, max_disp, dict(radius=1), sgm_params)
+    for g, w in zip(got, want, strict=True):
+        assert g.dtype == np.float32
+        np.testing.assert_array_equal(g, w)
+
+
+def test_fused_equals_the_stages_on_motorcycle():
+    s = se.load_sample("motorcycle")
+    p = BEST_CLASSICAL["params"]
+    sgm_params = dict(p1=p["p1"], p2=p["p2"], adaptive_p2=p["adaptive_p2"])
+    got = fused.ad_census_sgm(s.left, s.right, s.max_disp, **sgm_params)
+    for g, w in zip(got, _stages(s.left, s.right, s.max_disp, {}, sgm_params), strict=True):
+        np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize("k", [0, 2, 5])
+def test_shifted_texture_gives_k(rng, k):
+    left, right = _pair(rng, (16, 40, 3), shift=k)
+    disp, disp_right = fused.ad_census_sgm(left, right, 8, radius=1)
+    assert np.all(disp[:, 8:] == k)
+    assert np.all(disp_right[:, 1:-8] == k)             # x = 0: its census window leaves the image
+
+
+def test_eight_bit_levels():
+    image = np.arange(256, dtype=np.uint8).reshape(16, 16)
+    checked = check_pair(image, image)[0]
+    np.testing.assert_array_equal(fused.eight_bit(checked)[:, :, 0], image)
+    off_grid = checked.copy()
+    off_grid[3, 4, 0] += np.float32(1e-3)
+    assert fused.eight_bit(off_grid) is None
+
+
+def test_float_images_on_the_8_bit_grid_give_the_uint8_result(rng):
+    left, right = _pair(rng, (10, 20, 3))
+    from_uint8 = fused.ad_census_sgm(left, right, 5, radius=1)
+    from_float = fused.ad_census_sgm(left / np.float32(255), right / np.float32(255), 5, radius=1)
+    for a, b in zip(from_uint8, from_float, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_bad_inputs(rng):
+    left, right = _pair(rng, (8, 12, 3))
+    with pytest.raises(ValueError, match="left must be an 8-bit image"):
+        fused.ad_census_sgm(left / 255.0 * 0.999, right, 4)
+    with pytest.raises(ValueError, match="same shape"):
+        fused.ad_census_sgm(left[:, :10], right, 4)
+    with pytest.raises(ValueError, match="max_disp must be in 1..12"):
+        fused.ad_census_sgm(left, right, 13)
+    with pytest.raises(ValueError, match="radius"):
+        fused.ad_census_sgm(left, right, 4, radius=0)
+    with pytest.raises(ValueError, match="p2 must be a finite real number >= 0.5"):
+        fused.ad_census_sgm(left, right, 4, p1=0.5, p2=0.1)
+    with pytest.raises(ValueError, match="paths must be 4, 8"):
+        fused.ad_census_sgm(left, right, 4, paths=3)
+    with pytest.raises(ValueError, match="lambda_ad"):
+        fused.ad_census_8bit(left, right, 4, lambda_ad=0)
+
+
+# se.match ---------------------------------------------------------------------------------------
+
+def test_match_fuses_the_best_pipeline_and_agrees_with_the_stages(monkeypatch):
+    """On Motorcycle the fused and the staged pipeline differ in one pixel of 370,500 (a tie to
+    float32 rounding of the AD term), and their bad-2 agrees to 1e-4 %."""
+    s = se.load_sample("motorcycle")
+    kw = dict(cost=BEST_CLASSICAL["cost"], method=BEST_CLASSICAL["method"], **BEST_CLASSICAL["params"])
+    calls = []
+    real = fused.ad_census_sgm
+    monkeypatch.setattr(fused, "ad_census_sgm", lambda *a, **k: calls.append(1) or real(*a, **k))
+    fast = se.match(s.left, s.right, s.max_disp, **kw)
+    assert calls, "se.match did not take the fused pass"
+    staged = se.match(s.left, s.right, s.max_disp, fuse=False, **kw)
+    assert len(calls) == 1
+    same = (fast == staged) | (np.isnan(fast) & np.isnan(staged))
+    assert (~same).sum() <= 5
+    bad2 = [se.evaluate(d, s.disp_gt, valid=s.valid)["bad2"] for d in (fast, staged)]
+    assert abs(bad2[0] - bad2[1]) < 1e-3
+
+
+@pytest.mark.parametrize("kwargs", [dict(subpixel=True), dict(cost="census"), dict(method="box"),
+                                    dict(impl="fast"), dict(cost_params={"impl": "numpy"})])
+def test_match_runs_the_stages_where_fusing_does_not_apply(rng, monkeypatch, kwargs):
+    monkeypatch.setattr(fused, "ad_census_sgm", lambda *a, **k: pytest.fail("fused where it does not apply"))
+    left, right = _pair(rng, (10, 16, 3))
+    base = dict(cost="ad-census", method="sgm")
+    se.match(left, right, 4, **{**base, **kwargs})
+    se.match(left / np.float32(255), right / np.float32(255), 4, **base)      # float images: the stages
+
+
+def test_match_fuse_must_be_a_bool(rng):
+    left, right = _pair(rng, (6, 9, 3))
+    with pytest.raises(ValueError, match="fuse must be True or False, got 'yes'"):
+        se.match(left, right, 4, cost="ad-census", method="sgm", fuse="yes")
