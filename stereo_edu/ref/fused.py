@@ -140,5 +140,5 @@ def ad_census_sgm(left, right, max_disp: int, *, radius: int = 3, lambda_census:
     dirs = _sgm._directions(paths)
     p2s = p2_stack(left if adaptive_p2 else None, dirs, p1, p2, (H, W), np.float32)
     use = np.array([r in dirs for r in ORDER])
-    forward, backward = (np.empty((H, W, max_disp), np.float32) for _ in range(2))
-    return sgm_wta(*inputs, *tables, use, np.float32(p1), p2s, np.float32(1 / len(dirs)), forward, backward)
+    store = np.empty((H, W, max_disp), np.float32)
+    return sgm_wta(*inputs, *tables, use, np.float32(p1), p2s, np.float32(1 / len(dirs)), store)

@@ -78,18 +78,28 @@ def _cost_row(wl, wr, il, ir, table, invalid, hamming, total, out):
 #: count is an atomic operation, which at every pixel costs more than the pixel's arithmetic.
 
 @_jit
-def _step(c, x, prev, xp, cur, jump, p1, m):
+def _step(c, x, prev, xp, cur, jump, p1, m, acc, add):
     """Eq. 13 at pixel ``x`` of a row: ``cur[x, d + 1] = c[x, d] + min(prev[xp, d + 1], jump,
-    min(prev[xp, d], prev[xp, d + 2]) + p1) - m``, rows of ``prev``, ``cur`` with guards at both ends."""
-    for d in range(c.shape[1]):
-        cur[x, d + 1] = c[x, d] + min(min(prev[xp, d + 1], jump), min(prev[xp, d], prev[xp, d + 2]) + p1) - m
+    min(prev[xp, d], prev[xp, d + 2]) + p1) - m``, rows of ``prev``, ``cur`` with guards at both
+    ends; the values added into ``acc[x]`` (or written, if not ``add``)."""
+    if add:
+        for d in range(c.shape[1]):
+            v = c[x, d] + min(min(prev[xp, d + 1], jump), min(prev[xp, d], prev[xp, d + 2]) + p1) - m
+            cur[x, d + 1] = v
+            acc[x, d] += v
+    else:
+        for d in range(c.shape[1]):
+            v = c[x, d] + min(min(prev[xp, d + 1], jump), min(prev[xp, d], prev[xp, d + 2]) + p1) - m
+            cur[x, d + 1] = v
+            acc[x, d] = v
 
 
 @_jit
-def _start(c, x, cur):
-    """``cur[x, d + 1] = c[x, d]``: a path starts at pixel x."""
+def _start(c, x, cur, acc, add):
+    """``cur[x, d + 1] = c[x, d]``: a path starts at pixel x; added into ``acc[x]`` as by :func:`_step`."""
     for d in range(c.shape[1]):
         cur[x, d + 1] = c[x, d]
+        acc[x, d] = acc[x, d] + c[x, d] if add else c[x, d]
 
 
 @_jit
@@ -109,25 +119,12 @@ def _horizontal(cost, L, p2row, p1, forward, acc, add, scratch):
     W, D = cost.shape
     bits, mb = L.view(np.int32), scratch.view(np.int32)
     x0, x1, step = (0, W, 1) if forward else (W - 1, -1, -1)
-    _start(cost, x0, L)
+    _start(cost, x0, L, acc, add)
     mb[0] = _min_at(bits, x0)
     for x in range(x0 + step, x1, step):
         m = scratch[0]
-        _step(cost, x, L, x - step, L, m + p2row[x], p1, m)
+        _step(cost, x, L, x - step, L, m + p2row[x], p1, m, acc, add)
         mb[0] = _min_at(bits, x)
-    _accumulate(L, acc, add)
-
-
-@_jit
-def _accumulate(L, acc, add):
-    W, D = acc.shape
-    for x in range(W):
-        if add:
-            for d in range(D):
-                acc[x, d] += L[x, d + 1]
-        else:
-            for d in range(D):
-                acc[x, d] = L[x, d + 1]
 
 
 @_jit
@@ -139,35 +136,72 @@ def _vertical(cost, prev, cur, m_prev, m_cur, p2row, p1, dx, first, acc, add):
     for x in range(W):
         xp = x - dx
         if first or xp < 0 or xp >= W:              # a path starts where p - r is outside
-            _start(cost, x, cur)
+            _start(cost, x, cur, acc, add)
         else:
             m = m_prev[xp]
-            _step(cost, x, prev, xp, cur, m + p2row[x], p1, m)
+            _step(cost, x, prev, xp, cur, m + p2row[x], p1, m, acc, add)
         m_bits[x] = _min_at(bits, x)
-    _accumulate(cur, acc, add)
 
 
 @_jit
-def _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, backward,
-          out):
-    """Sum of four paths' L_r, (H, W, D) ``out``: ORDER[0:4] from the top row down, ORDER[4:8] up."""
-    H, W, D = out.shape
+def _wta_row(acc, other, scale, y, s, best_r, arg_r, disp_l, disp_r):
+    """Row ``y`` of both views' argmin of ``(acc + other) * scale``: the two halves' sums of a row.
+
+    ``s`` (D,) float32, ``best_r`` (W,) float32, ``arg_r`` (W,) int32 scratch; ties go to the
+    smallest d, as ``np.argmin``.  The sums are non-negative, so their int32 bit patterns order
+    them alike and the minimum over d is an integer reduction, which vectorises.
+    """
+    W, D = acc.shape
+    bits = s.view(np.int32)
+    best_r[:] = np.inf                              # the right view, reversed along x:
+    arg_r[:] = 0                                    # [W - 1 - x'] for the right pixel x'
+    for x in range(W):
+        for d in range(D):
+            s[d] = (acc[x, d] + other[x, d]) * scale
+        mn = bits[0]
+        for d in range(1, D):
+            mn = min(mn, bits[d])
+        for d in range(D):                          # the first minimum
+            if bits[d] == mn:
+                disp_l[y, x] = d
+                break
+        start = np.uint64(W - 1 - x)                # right pixel x - d is [start + d]
+        for d in range(min(D, x + 1)):
+            j = start + np.uint64(d)
+            v, b = s[d], best_r[j]
+            arg_r[j] = np.int32(d) if v < b else arg_r[j]           # strictly: ties keep the smaller d
+            best_r[j] = min(v, b)
+    for x in range(W):
+        disp_r[y, x] = arg_r[W - 1 - x]
+
+
+@_jit
+def _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, backward, i0, i1, rows, m,
+          store, scale, disp_l, disp_r):
+    """Steps ``i0 .. i1 - 1`` of a pass (step i at row ``i``, or ``H - 1 - i`` for the backward one):
+    the sum of four paths' L_r, ORDER[0:4] top down or ORDER[4:8] bottom up.
+
+    ``rows`` (2, 3, W, D + 2) and ``m`` (2, 3, W) carry the vertical paths from one call to the
+    next.  In the first half of a pass (``store`` row not yet written by the other pass) a row's
+    sum goes to ``store[y]``; in the second, where the other pass stored it, the two are added
+    and both views' argmin taken into ``disp_l``, ``disp_r``.
+    """
+    H, W, D = store.shape
     n_words, C = words_l.shape[2], image_l.shape[2]
     k0 = 4 if backward else 0
     wl, wr = np.empty((n_words, W), np.uint64), np.empty((n_words, W), np.uint64)
     il, ir = np.empty((C, W), np.int16), np.empty((C, W), np.int16)
     hamming, total = np.empty(D, np.int16), np.empty(D, np.int16)
-    cost = np.empty((W, D), np.float32)
+    cost, own = np.empty((W, D), np.float32), np.empty((W, D), np.float32)
     L = np.full((W, D + 2), np.inf, np.float32)
-    rows = np.full((2, 3, W, D + 2), np.inf, np.float32)
-    m = np.empty((2, 3, W), np.float32)
-    scratch = np.empty(1, np.float32)
-    for i in range(H):
+    scratch, s = np.empty(1, np.float32), np.empty(D, np.float32)
+    best_r, arg_r = np.empty(W, np.float32), np.empty(W, np.int32)
+    for i in range(i0, i1):
         y = H - 1 - i if backward else i
         _row_inputs(words_l, image_l, y, wl, il, False)
         _row_inputs(words_r, image_r, y, wr, ir, True)
         _cost_row(wl, wr, il, ir, table, invalid, hamming, total, cost)
-        acc = out[y]
+        acc = own if (y < H // 2) == backward else store[y]
         add = False
         if use[k0]:
             _horizontal(cost, L, p2[k0, y], p1, not backward, acc, add, scratch)
@@ -180,42 +214,31 @@ def _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, backw
                 add = True
         if not add:                                 # no path of this half is used
             acc[:] = 0
+        if (y < H // 2) == backward:
+            _wta_row(acc, store[y], scale, y, s, best_r, arg_r, disp_l, disp_r)
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def sgm_wta(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, scale, forward, backward):
+def sgm_wta(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, scale, store):
     """Winner-take-all disparities of both views, (H, W) float32 each, of ``scale * sum_r L_r``.
 
-    ``forward``, ``backward`` (H, W, D) float32 scratch for the halves' sums (the caller's, so that
-    NumPy's allocator gives them huge pages).  Ties go to the smallest d, as ``np.argmin``.
+    The forward pass (top down) and the backward one (bottom up) run on two threads, each
+    first to the middle row, storing its rows' sums into the (H, W, D) float32 ``store`` (the
+    caller's, so that NumPy's allocator gives it huge pages): rows above the middle hold the
+    forward sums, rows below the backward ones.  Then each goes on through the other's half,
+    where each row's total is complete as soon as it is computed: no total volume is written
+    and no pass over it is needed.
     """
-    H, W, D = forward.shape
-    for h in numba.prange(2):
-        _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, h == 1,
-              forward if h == 0 else backward)
+    H, W, D = store.shape
     disp_l, disp_r = np.zeros((H, W), np.float32), np.zeros((H, W), np.float32)
-    for y in numba.prange(H):
-        s = np.empty(D, np.float32)
-        bits = s.view(np.int32)                     # non-negative floats: the int32 order is theirs
-        best_r = np.full(W, np.inf, np.float32)     # the right view, reversed along x:
-        arg_r = np.zeros(W, np.int32)               # [W - 1 - x'] for the right pixel x'
-        for x in range(W):
-            for d in range(D):
-                s[d] = (forward[y, x, d] + backward[y, x, d]) * scale
-            mn = bits[0]
-            for d in range(1, D):
-                mn = min(mn, bits[d])
-            for d in range(D):                      # the first minimum, as np.argmin
-                if bits[d] == mn:
-                    disp_l[y, x] = d
-                    break
-            start = W - 1 - x                       # right pixel x - d is [start + d]
-            for d in range(min(D, x + 1)):
-                v, b = s[d], best_r[start + d]
-                arg_r[start + d] = d if v < b else arg_r[start + d]   # strictly: ties keep the smaller d
-                best_r[start + d] = min(v, b)
-        for x in range(W):
-            disp_r[y, x] = arg_r[W - 1 - x]
+    rows = np.full((2, 2, 3, W, D + 2), np.inf, np.float32)        # each pass's vertical paths
+    m = np.empty((2, 2, 3, W), np.float32)
+    middle = (H // 2, H - H // 2)                                  # steps of each pass to the middle
+    for part in range(2):
+        for h in numba.prange(2):
+            i0, i1 = (0, middle[h]) if part == 0 else (middle[h], H)
+            _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, h == 1, i0, i1,
+                  rows[h], m[h], store, scale, disp_l, disp_r)
     return disp_l, disp_r
 
 
