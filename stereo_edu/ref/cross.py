@@ -14,6 +14,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from .._checks import as_image, check_cost_images, check_int, check_number
+from ._numba import resolve
 
 __all__ = ["cross", "cross_arms"]
 
@@ -192,7 +193,7 @@ def _cross_chunk(cost, arms, iterations, segments, out):
 
 def cross(cost: np.ndarray, left: np.ndarray, right: np.ndarray | None = None, *, tau: float = 20 / 255,
           arm: int = 17, two_thresholds: bool = False, tau2: float = 6 / 255, arm2: int = 34,
-          iterations: int = 2) -> np.ndarray:
+          iterations: int = 2, impl: str = "auto") -> np.ndarray:
     """Cross-based cost aggregation (Zhang, Lu and Lafruit 2009).
 
     Parameters
@@ -208,6 +209,12 @@ def cross(cost: np.ndarray, left: np.ndarray, right: np.ndarray | None = None, *
     iterations : int
         Passes of aggregation: even ones (0, 2, ...) sum horizontally then
         vertically, odd ones vertically then horizontally.
+    impl : {"auto", "compiled", "numpy"}
+        ``"numpy"``: the teaching version below, chunks of disparities at once;
+        ``"compiled"``: one disparity plane at a time, row by row, with the same
+        arithmetic in the same order (equal to the bit; 2.5-3x faster on the
+        Motorcycle AD volume, where :func:`cross_arms`, which both run, then takes
+        a third of the time); ``"auto"``: compiled where Numba is installed.
 
     Returns
     -------
@@ -255,9 +262,15 @@ def cross(cost: np.ndarray, left: np.ndarray, right: np.ndarray | None = None, *
     cost = cost.astype(np.float32, copy=False)
     options = _check_cross_options(tau, arm, two_thresholds, tau2, arm2)
     iterations = check_int("iterations", iterations, 1, 2**31 - 1, "a positive integer")
+    impl = resolve(impl)
     D, H, W = cost.shape
     arms_l = cross_arms(left, **options)
     arms_r = None if right is None else cross_arms(right, **options)
+    if impl == "compiled":
+        from ._compiled import cross as _cc
+
+        return _cc.aggregate(np.ascontiguousarray(cost), arms_l, arms_l if arms_r is None else arms_r,
+                             arms_r is not None, iterations)
     n = min(CROSS_CHUNK, D)
     out = np.empty_like(cost)
 
