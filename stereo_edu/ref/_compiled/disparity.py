@@ -128,6 +128,55 @@ def _exp(x, out, powers, n):
         out[i] = e if x[i] >= _EXP_MIN else np.float32(0)
 
 
+@numba.njit(cache=True, nogil=True)
+def _votes(bins, planes, y, x, r, spatial, colour_factor, exponent, powers, weight, vote):
+    """The window of the pixel whose window corner is ``(y, x)`` in the padded arrays, offset by
+    offset in raster order: ``vote`` (k^2,) its bins, ``weight`` (k^2,) ``exp(colour_factor
+    |I(p) - I(q)|^2) * spatial``; ``exponent``, ``powers`` (k^2,) scratch.  Indices unsigned and
+    no slices: a slice costs an atomic reference count, more than its row's arithmetic, and a
+    signed index a wrap-around test at every read.
+    """
+    C = planes.shape[0]
+    k = 2 * r + 1
+    for o in range(k * k):
+        exponent[o] = 0
+    for oy in range(k):
+        yy, row = np.uint64(y + oy), oy * k
+        for c in range(C):
+            centre = planes[c, y + r, x + r]
+            for ox in range(k):
+                t = planes[c, yy, np.uint64(x + ox)] - centre
+                exponent[row + ox] += t * t
+        for ox in range(k):
+            vote[row + ox] = bins[yy, np.uint64(x + ox)]
+    for o in range(k * k):
+        exponent[o] *= colour_factor
+    _exp(exponent, weight, powers, k * k)
+    for o in range(k * k):
+        weight[o] *= spatial[o]
+
+
+@numba.njit(cache=True, nogil=True)
+def _median_bin(hist):
+    """The first bin whose cumulative weight reaches half the total; -1 for an empty histogram."""
+    total = np.float32(0)
+    for b in range(hist.size):
+        total += hist[b]
+    half, cum = total / np.float32(2), np.float32(0)
+    if total > 0:
+        for b in range(hist.size):
+            cum += hist[b]
+            if cum >= half:
+                return b
+    return -1
+
+
+#: Pixels whose histograms are filled side by side: a window's votes often fall into one bin,
+#: and each vote's addition waits for the previous one; four independent pixels keep four such
+#: chains in flight.  Each pixel's votes are still added in raster order.
+LANES = 4
+
+
 @numba.njit(cache=True, parallel=True, nogil=True)
 def weighted_median(bins, planes, ty, tx, r, spatial, colour_factor, n_bins):
     """(n,) int64: the weighted-median bin of each pixel ``(ty, tx)``, -1 where no pixel votes.
@@ -136,46 +185,30 @@ def weighted_median(bins, planes, ty, tx, r, spatial, colour_factor, n_bins):
     W + 2r) the guide padded with 0, ``spatial`` (2r + 1, 2r + 1) float32 the spatial weights,
     ``colour_factor`` ``-1 / gamma_c^2``.  The votes of the window are added into the histogram
     offset by offset, row by row, as :func:`stereo_edu.ref.refine._weighted_histogram` adds
-    them; the weights of a window row come first, through :func:`_exp` (not NumPy's exp, so a
-    weight may differ in its last bit).  The loops index the padded arrays directly: a slice per
-    window row costs an atomic reference count, more than the row's arithmetic, and an unsigned
-    index saves the wrap-around test that a signed one gets at every read.
+    them; the weights come first, through :func:`_exp` (not NumPy's exp, so a weight may
+    differ in its last bit).
     """
     n = ty.size
-    C = planes.shape[0]
-    k = 2 * r + 1
+    k2 = (2 * r + 1) ** 2
+    spatial = spatial.ravel()
     chunk = 256
     out = np.empty(n, np.int64)
     for c0 in numba.prange((n + chunk - 1) // chunk):
-        hist = np.empty(n_bins, np.float32)
-        exponent, weight, powers = np.empty(k, np.float32), np.empty(k, np.float32), np.empty(k, np.int32)
-        for i in range(c0 * chunk, min(n, (c0 + 1) * chunk)):
-            y, x = ty[i], tx[i]                           # the window's corner in the padded arrays
+        hist = np.empty((LANES, n_bins), np.float32)
+        exponent, powers = np.empty(k2, np.float32), np.empty(k2, np.int32)
+        weight, vote = np.empty((LANES, k2), np.float32), np.empty((LANES, k2), np.int64)
+        for i0 in range(c0 * chunk, min(n, (c0 + 1) * chunk), LANES):
+            lanes = min(LANES, n - i0)
             hist[:] = 0
-            for oy in range(k):                          # indices unsigned, no slices: see below
-                yy = np.uint64(y + oy)
-                for ox in range(k):
-                    exponent[ox] = 0
-                for c in range(C):
-                    centre = planes[c, y + r, x + r]
-                    for ox in range(k):
-                        t = planes[c, yy, np.uint64(x + ox)] - centre
-                        exponent[ox] += t * t
-                for ox in range(k):
-                    exponent[ox] *= colour_factor
-                _exp(exponent, weight, powers, k)
-                for ox in range(k):
-                    b = bins[yy, np.uint64(x + ox)]
+            vote[:] = -1                                  # missing lanes vote nowhere
+            for j in range(lanes):
+                _votes(bins, planes, ty[i0 + j], tx[i0 + j], r, spatial, colour_factor, exponent, powers,
+                       weight[j], vote[j])
+            for o in range(k2):
+                for j in range(LANES):                    # unrolled: four independent chains
+                    b = vote[j, o]
                     if b >= 0:
-                        hist[b] += weight[ox] * spatial[oy, ox]
-            total = np.float32(0)
-            for b in range(n_bins):
-                total += hist[b]
-            half, cum, out[i] = total / np.float32(2), np.float32(0), -1
-            if total > 0:
-                for b in range(n_bins):
-                    cum += hist[b]
-                    if cum >= half:
-                        out[i] = b
-                        break
+                        hist[j, b] += weight[j, o]
+            for j in range(lanes):
+                out[i0 + j] = _median_bin(hist[j])
     return out
