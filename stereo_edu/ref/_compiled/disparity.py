@@ -138,17 +138,24 @@ def _votes(bins, planes, y, x, r, spatial, colour_factor, exponent, powers, weig
     """
     C = planes.shape[0]
     k = 2 * r + 1
-    for o in range(k * k):
-        exponent[o] = 0
     for oy in range(k):
         yy, row = np.uint64(y + oy), oy * k
-        for c in range(C):
-            centre = planes[c, y + r, x + r]
-            for ox in range(k):
-                t = planes[c, yy, np.uint64(x + ox)] - centre
-                exponent[row + ox] += t * t
         for ox in range(k):
             vote[row + ox] = bins[yy, np.uint64(x + ox)]
+        if C == 3:                                  # one loop for the three channels
+            c0, c1, c2 = planes[0, y + r, x + r], planes[1, y + r, x + r], planes[2, y + r, x + r]
+            for ox in range(k):
+                xx = np.uint64(x + ox)
+                t0, t1, t2 = planes[0, yy, xx] - c0, planes[1, yy, xx] - c1, planes[2, yy, xx] - c2
+                exponent[row + ox] = (t0 * t0 + t1 * t1) + t2 * t2
+        else:
+            for ox in range(k):
+                exponent[row + ox] = 0
+            for c in range(C):
+                centre = planes[c, y + r, x + r]
+                for ox in range(k):
+                    t = planes[c, yy, np.uint64(x + ox)] - centre
+                    exponent[row + ox] += t * t
     for o in range(k * k):
         exponent[o] *= colour_factor
     _exp(exponent, weight, powers, k * k)
