@@ -61,13 +61,19 @@ def _cost_row(wl, wr, il, ir, table, invalid, hamming, total, out):
             a = wl[k, x]
             for d in range(n):
                 hamming[d] += np.int16(_popcount(a ^ wr[k, start + np.uint64(d)]))
-        a = il[0, x]
-        for d in range(n):
-            total[d] = abs(a - ir[0, start + np.uint64(d)])
-        for c in range(1, C):
-            a = il[c, x]
+        if C == 3:                                  # colour: the three channels in one loop
+            a0, a1, a2 = il[0, x], il[1, x], il[2, x]
             for d in range(n):
-                total[d] += abs(a - ir[c, start + np.uint64(d)])
+                j = start + np.uint64(d)
+                total[d] = abs(a0 - ir[0, j]) + abs(a1 - ir[1, j]) + abs(a2 - ir[2, j])
+        else:
+            a = il[0, x]
+            for d in range(n):
+                total[d] = abs(a - ir[0, start + np.uint64(d)])
+            for c in range(1, C):
+                a = il[c, x]
+                for d in range(n):
+                    total[d] += abs(a - ir[c, start + np.uint64(d)])
         for d in range(n):
             out[x, d] = flat[np.int32(hamming[d]) * stride + np.int32(total[d])]
         for d in range(n, D):
