@@ -131,14 +131,14 @@ def ad_census_sgm(left, right, max_disp: int, *, radius: int = 3, lambda_census:
     """
     _need_numba()
     from ._compiled.fused import sgm_wta
-    from ._compiled.sgm import ORDER, p2_stack
+    from ._compiled.sgm import ORDER
 
     left, right, max_disp, inputs, tables = _inputs(left, right, max_disp, radius, lambda_census, lambda_ad)
     H, W, _ = left.shape
     p1 = _sgm._real(p1, "p1", 0.0)
     p2 = _sgm._real(p2, "p2", p1)
     dirs = _sgm._directions(paths)
-    p2s = p2_stack(left if adaptive_p2 else None, dirs, p1, p2, (H, W), np.float32)
+    grey = _cost._grey(left, np.float64) * 255                   # for adaptive P2, as ref.sgm._p2_maps
     use = np.array([r in dirs for r in ORDER])
     store = np.empty((H, W, max_disp), np.float32)
-    return sgm_wta(*inputs, *tables, use, np.float32(p1), p2s, np.float32(1 / len(dirs)), store)
+    return sgm_wta(*inputs, *tables, use, p1, p2, grey, bool(adaptive_p2), np.float32(1 / len(dirs)), store)

@@ -18,7 +18,7 @@ import numba
 import numpy as np
 
 from .cost import _popcount
-from .sgm import _DX
+from .sgm import _DX, p2_row
 
 #: As in :mod:`.sgm`: no NaN reaches these loops; ``min`` may become vector instructions.
 _jit = numba.njit(cache=True, nogil=True, fastmath={"nnan", "nsz"})
@@ -182,15 +182,17 @@ def _wta_row(acc, other, scale, y, s, best_r, arg_r, disp_l, disp_r):
 
 
 @_jit
-def _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, backward, i0, i1, rows, m,
-          store, scale, disp_l, disp_r):
+def _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, grey, adaptive, backward, i0, i1,
+          rows, m, store, scale, disp_l, disp_r):
     """Steps ``i0 .. i1 - 1`` of a pass (step i at row ``i``, or ``H - 1 - i`` for the backward one):
     the sum of four paths' L_r, ORDER[0:4] top down or ORDER[4:8] bottom up.
 
     ``rows`` (2, 3, W, D + 2) and ``m`` (2, 3, W) carry the vertical paths from one call to the
-    next.  In the first half of a pass (``store`` row not yet written by the other pass) a row's
-    sum goes to ``store[y]``; in the second, where the other pass stored it, the two are added
-    and both views' argmin taken into ``disp_l``, ``disp_r``.
+    next.  ``p1``, ``p2`` are float64, as :func:`.sgm.p2_row` takes them to make each row's P2
+    (from the (H, W) ``grey`` if ``adaptive``); the steps take ``p1`` in float32.  In the first
+    half of a pass (``store`` row not yet written by the other pass) a row's sum goes to
+    ``store[y]``; in the second, where the other pass stored it, the two are added and both
+    views' argmin taken into ``disp_l``, ``disp_r``.
     """
     H, W, D = store.shape
     n_words, C = words_l.shape[2], image_l.shape[2]
@@ -202,21 +204,25 @@ def _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, backw
     L = np.full((W, D + 2), np.inf, np.float32)
     scratch, s = np.empty(1, np.float32), np.empty(D, np.float32)
     best_r, arg_r = np.empty(W, np.float32), np.empty(W, np.int32)
+    p2rows, p1f = np.empty((4, W), np.float32), np.float32(p1)
     for i in range(i0, i1):
         y = H - 1 - i if backward else i
         _row_inputs(words_l, image_l, y, wl, il, False)
         _row_inputs(words_r, image_r, y, wr, ir, True)
         _cost_row(wl, wr, il, ir, table, invalid, hamming, total, cost)
+        for j in range(4):
+            if use[k0 + j]:
+                p2_row(grey, y, k0 + j, p1, p2, adaptive, p2rows[j])
         acc = own if (y < H // 2) == backward else store[y]
         add = False
         if use[k0]:
-            _horizontal(cost, L, p2[k0, y], p1, not backward, acc, add, scratch)
+            _horizontal(cost, L, p2rows[0], p1f, not backward, acc, add, scratch)
             add = True
         for j in range(3):
             k = k0 + 1 + j
             if use[k]:
                 _vertical(cost, rows[i % 2, j], rows[1 - i % 2, j], m[i % 2, j], m[1 - i % 2, j],
-                          p2[k, y], p1, _DX[k], i == 0, acc, add)
+                          p2rows[1 + j], p1f, _DX[k], i == 0, acc, add)
                 add = True
         if not add:                                 # no path of this half is used
             acc[:] = 0
@@ -225,7 +231,7 @@ def _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, backw
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def sgm_wta(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, scale, store):
+def sgm_wta(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, grey, adaptive, scale, store):
     """Winner-take-all disparities of both views, (H, W) float32 each, of ``scale * sum_r L_r``.
 
     The forward pass (top down) and the backward one (bottom up) run on two threads, each
@@ -243,8 +249,8 @@ def sgm_wta(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, sca
     for part in range(2):
         for h in numba.prange(2):
             i0, i1 = (0, middle[h]) if part == 0 else (middle[h], H)
-            _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, h == 1, i0, i1,
-                  rows[h], m[h], store, scale, disp_l, disp_r)
+            _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, grey, adaptive, h == 1,
+                  i0, i1, rows[h], m[h], store, scale, disp_l, disp_r)
     return disp_l, disp_r
 
 

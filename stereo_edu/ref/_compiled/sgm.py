@@ -156,20 +156,27 @@ def sgm8(cost, use, p1, p2, scale):
     return total
 
 
+@_jit
+def p2_row(grey, y, k, p1, p2, adaptive, out):
+    """Row ``y`` of the P2 map of direction ``ORDER[k]`` into ``out`` (W,): ``p2``, or if ``adaptive``
+    ``max(p1, p2 / max(1, |grey(p) - grey(p - r)|))`` from (H, W) float64 ``grey``, in float64 as
+    :func:`stereo_edu.ref.sgm._p2_maps` computes it (``p2`` where ``p - r`` is outside)."""
+    H, W = grey.shape
+    dy, dx = ORDER[k]
+    for x in range(W):
+        diff = 1.0
+        if adaptive and 0 <= y - dy < H and 0 <= x - dx < W:
+            diff = abs(grey[y, x] - grey[y - dy, x - dx])
+        out[x] = max(p1, p2 / max(diff, 1.0))
+
+
 @numba.njit(cache=True, parallel=True, nogil=True)
-def _adaptive_p2(grey, p1, p2, use, out):
-    """``out[k]`` for the directions ``use`` marks: ``max(p1, p2 / max(1, |grey(p) - grey(p - r)|))``,
-    in float64 as :func:`stereo_edu.ref.sgm._p2_maps` computes it, with ``p2`` where ``p - r`` is
-    outside; ``p2`` for the other directions."""
+def _p2_maps(grey, p1, p2, use, out):
+    """``out[k]`` (8, H, W): :func:`p2_row` of every row, adaptive for the directions ``use`` marks."""
     n, H, W = out.shape
     for y in numba.prange(H):
         for k in range(n):
-            dy, dx = ORDER[k]
-            for x in range(W):
-                diff = 1.0
-                if use[k] and 0 <= y - dy < H and 0 <= x - dx < W:
-                    diff = abs(grey[y, x] - grey[y - dy, x - dx])
-                out[k, y, x] = max(p1, p2 / max(diff, 1.0))
+            p2_row(grey, y, k, p1, p2, use[k], out[k, y])
 
 
 def p2_stack(left, dirs, p1: float, p2: float, shape, dtype) -> np.ndarray:
@@ -180,7 +187,7 @@ def p2_stack(left, dirs, p1: float, p2: float, shape, dtype) -> np.ndarray:
         out[:] = p2
     else:
         grey = _grey(left, np.float64) * 255        # as ref.sgm._p2_maps
-        _adaptive_p2(grey, p1, p2, np.array([r in dirs for r in ORDER]), out)
+        _p2_maps(grey, p1, p2, np.array([r in dirs for r in ORDER]), out)
     return out
 
 
