@@ -20,6 +20,8 @@ differ where two hypotheses tie to float32 precision.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from .._checks import check_max_disp, check_pair, check_radius
@@ -65,6 +67,28 @@ def _inputs(left, right, max_disp, radius, lambda_census, lambda_ad):
     scale = np.float32(1 / ((1 - np.exp(-1 / lambda_census)) + (1 - np.exp(-1 / lambda_ad))))
     table = np.minimum((rho_census[:, None] + rho_ad) * scale, np.float32(1))   # as ad_census, in float32
     return left, right, max_disp, (*words, *levels), (table, np.float32(_cost.INVALID))
+
+
+#: The pass's scratch of path sums, kept for the next call of the same thread if at most this large.
+KEEP_BYTES = 512 * 2**20
+_kept = threading.local()
+
+
+def _scratch(shape) -> np.ndarray:
+    """A float32 array of ``shape``: the calling thread's from its last call when the shape repeats.
+
+    Fresh memory costs a page fault per page at its first write; on this machine the 90 MiB
+    of Motorcycle's sums took 20-45 ms of faults, a quarter of the pass, when allocated anew
+    at every call.  OpenCV's SGBM keeps its buffer between calls alike.  Scratch over
+    :data:`KEEP_BYTES` is not kept.
+    """
+    store = getattr(_kept, "store", None)
+    if store is None or store.shape != tuple(shape):
+        _kept.store = None                                      # free the old one first
+        store = np.empty(shape, np.float32)
+        if store.nbytes <= KEEP_BYTES:
+            _kept.store = store
+    return store
 
 
 def _need_numba() -> None:
@@ -140,5 +164,5 @@ def ad_census_sgm(left, right, max_disp: int, *, radius: int = 3, lambda_census:
     dirs = _sgm._directions(paths)
     grey = _cost._grey(left, np.float64) * 255                   # for adaptive P2, as ref.sgm._p2_maps
     use = np.array([r in dirs for r in ORDER])
-    store = np.empty((H, W, max_disp), np.float32)
+    store = _scratch((H, W, max_disp))
     return sgm_wta(*inputs, *tables, use, p1, p2, grey, bool(adaptive_p2), np.float32(1 / len(dirs)), store)
