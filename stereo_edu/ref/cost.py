@@ -270,26 +270,33 @@ def census_transform(image: np.ndarray, *, radius: int = 3, impl: str = "auto") 
     image = as_image(image)
     H, W, _ = image.shape
     radius = check_radius(radius, (H, W))
-    return _census_words(_grey(image), radius, impl)
+    return _census_words([_grey(image)], radius, impl)[0]
 
 
-def _census_words(grey: np.ndarray, radius: int, impl: str = "auto") -> np.ndarray:
-    """:func:`census_transform` of a grey image ``(H, W)`` of any float dtype, radius checked."""
-    (H, W), r = grey.shape, radius
-    padded = np.pad(grey, r, constant_values=np.inf)     # (H + 2r, W + 2r): inf is never below the centre
+def _census_words(greys, radius: int, impl: str = "auto") -> list[np.ndarray]:
+    """:func:`census_transform` of grey images ``(H, W)`` of one shape and any float dtype, radius
+    checked: a list of (H, W, n_words) arrays.  Compiled, all images in one parallel pass (each
+    launch of a parallel loop may first have to wake its threads, which here can take ms)."""
+    (H, W), r = greys[0].shape, radius
     offsets = _window_offsets(r)
+    n_words = -(-len(offsets) // 64)
     if resolve(impl) == "compiled":                      # the same comparisons, compiled
         from ._compiled.cost import census_words
 
-        words = np.zeros((H, W, -(-len(offsets) // 64)), np.uint64)
+        padded = np.stack([np.pad(g, r, constant_values=np.inf) for g in greys])
+        words = np.zeros((len(greys), H, W, n_words), np.uint64)
         census_words(padded, np.array(offsets, np.int64), words)
-        return words
-    words = np.zeros((-(-len(offsets) // 64), H, W), np.uint64)           # (n_words, H, W)
-    for k, (dy, dx) in enumerate(offsets):
-        bit = (padded[r + dy: r + dy + H, r + dx: r + dx + W] < grey).astype(np.uint64)
-        bit <<= np.uint64(k % 64)
-        words[k // 64] |= bit
-    return np.ascontiguousarray(words.transpose(1, 2, 0))                 # (H, W, n_words)
+        return list(words)
+    out = []
+    for grey in greys:
+        padded = np.pad(grey, r, constant_values=np.inf)  # (H + 2r, W + 2r): inf is never below the centre
+        words = np.zeros((n_words, H, W), np.uint64)                          # (n_words, H, W)
+        for k, (dy, dx) in enumerate(offsets):
+            bit = (padded[r + dy: r + dy + H, r + dx: r + dx + W] < grey).astype(np.uint64)
+            bit <<= np.uint64(k % 64)
+            words[k // 64] |= bit
+        out.append(np.ascontiguousarray(words.transpose(1, 2, 0)))            # (H, W, n_words)
+    return out
 
 
 _BYTE_POPCOUNT = np.array([bin(i).count("1") for i in range(256)], np.uint8)
@@ -364,8 +371,7 @@ def _census(left: np.ndarray, right: np.ndarray, max_disp: int, radius: int,
     H, W, _ = left.shape
     max_disp = check_max_disp(max_disp, W)
     radius = check_radius(radius, (H, W))
-    words_left = _census_words(_grey(left), radius, impl)                  # (H, W, n_words)
-    words_right = _census_words(_grey(right), radius, impl)
+    words_left, words_right = _census_words([_grey(left), _grey(right)], radius, impl)  # (H, W, n_words)
     dtype = left.dtype.type
     n_bits = dtype(len(_window_offsets(radius)))
     cost = np.full((max_disp, H, W), INVALID, dtype=dtype)
@@ -563,7 +569,7 @@ def _ad_census_compiled(left, right, max_disp, radius, lambda_census, lambda_ad,
     from ._compiled.cost import ad_census_first, ad_census_second
 
     H, W, C = left.shape
-    words = [_census_words(_grey(image), radius, "compiled") for image in (left, right)]
+    words = _census_words([_grey(left), _grey(right)], radius, "compiled")
     n_bits = len(_window_offsets(radius))
     rho_census = _hamming_table(n_bits, np.float32)
     _rho(rho_census, lambda_census)

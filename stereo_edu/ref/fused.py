@@ -59,7 +59,7 @@ def _inputs(left, right, max_disp, radius, lambda_census, lambda_ad):
     H, W, C = left.shape
     max_disp = check_max_disp(max_disp, W)
     radius = check_radius(radius, (H, W))
-    words = [_cost._census_words(_cost._grey(image), radius, "compiled") for image in (left, right)]
+    words = _cost._census_words([_cost._grey(left), _cost._grey(right)], radius, "compiled")
     n_bits = len(_cost._window_offsets(radius))
     rho_census = _cost._hamming_table(n_bits, np.float32)
     _cost._rho(rho_census, lambda_census)

@@ -78,21 +78,21 @@ def ad_cost(left_planes, right_planes, out, inv_channels):
 
 @numba.njit(cache=True, parallel=True, nogil=True)
 def census_words(padded, offsets, out):
-    """Fill ``out (H, W, n_words)`` (zeroed) with the census bits of the centre of ``padded``.
+    """Fill ``out (n, H, W, n_words)`` (zeroed) with the census bits of the centres of ``padded``.
 
-    ``padded`` (H + 2r, W + 2r): the grey image with ``r`` rows and columns of +inf around it;
+    ``padded`` (n, H + 2r, W + 2r): grey images with ``r`` rows and columns of +inf around them;
     ``offsets`` (n_bits, 2): the window's (dy, dx), bit k of word k // 64 for offset k.  The
     same comparisons as :func:`stereo_edu.ref.cost._census_words`, so the same bits.
     """
-    H, W, _ = out.shape
-    r = (padded.shape[0] - H) // 2
-    for y in numba.prange(H):
-        centre = padded[r + y, r: r + W]
+    n, H, W, _ = out.shape
+    r = (padded.shape[1] - H) // 2
+    for t in numba.prange(n * H):
+        i, y = t // H, t % H
+        centre, o = padded[i, r + y, r: r + W], out[i, y]
         for k in range(offsets.shape[0]):
-            row = padded[r + y + offsets[k, 0], r + offsets[k, 1]: r + offsets[k, 1] + W]
+            row = padded[i, r + y + offsets[k, 0], r + offsets[k, 1]: r + offsets[k, 1] + W]
             bit = np.uint64(1) << np.uint64(k % 64)
             word = k // 64
-            o = out[y]
             for x in range(W):
                 if row[x] < centre[x]:
                     o[x, word] |= bit
