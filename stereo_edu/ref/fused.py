@@ -13,9 +13,16 @@ Hamming distance ``k / n_bits``, so each robust term ``1 - exp(-c / lambda)``
 is looked up in a table computed once in float64; the stages one by one compute
 the AD term in float32 and may round it differently in its last bit
 (:func:`ad_census_8bit` gives the fused cost as a volume: the tests hold it
-within 2e-7 of :func:`~stereo_edu.ref.cost.ad_census`, and
-:func:`ad_census_sgm` equal to the stages run on it).  A disparity can therefore
-differ where two hypotheses tie to float32 precision.
+within 2.5e-7 of :func:`~stereo_edu.ref.cost.ad_census` for the default
+lambdas, within 1e-6 for large ones, where the float32 ``1 - exp`` of the stages
+loses digits, and :func:`ad_census_sgm` equal to the stages run on it).  A
+disparity can therefore differ where two hypotheses tie to float32 precision:
+on Motorcycle one pixel of 370,500 does.
+
+Speed (``python bench/classical.py``): on Motorcycle the fused pass takes about
+0.12 s where the stages take 0.4 s (the AD-Census cost, SGM's 8 paths and
+both views' winner-take-all), which puts the whole best pipeline at about 4.3x
+OpenCV's SGBM + fill instead of 10x.
 """
 
 from __future__ import annotations

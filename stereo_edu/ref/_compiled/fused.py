@@ -4,12 +4,15 @@ The stages of the best classical pipeline, run one by one, hand each other
 (D, H, W) float32 volumes of 90 MiB on Motorcycle: the cost, then four paths'
 sums per half of SGM, then their total, which winner-take-all reads once more.
 Here every row lives in a (W, D) layout, where the D costs of a pixel are
-contiguous (as in OpenCV's SGBM): each half of SGM computes its rows' costs
-itself, from 8-bit images through two small tables, runs its four paths along
-them and keeps only their sum, and a last parallel pass adds the halves and
-takes both views' argmin without writing the total.  The SGM arithmetic is that
-of :mod:`.sgm`, in the same order, so on the same cost the disparities are
-equal to the bit (the tests hold them so).
+contiguous (as in OpenCV's SGBM), and the two halves of SGM run on two threads,
+the forward one from the top row down and the backward one from the bottom up.
+Each computes its rows' costs itself, from the census words and the 8-bit
+images through one table, runs its four paths along them, and stores their sum
+until the two meet in the middle row.  Past it, each row's other half is
+already stored, so the row's total and both views' argmin are taken at once:
+one volume of storage where the stages use four, and no pass over a total.
+The SGM arithmetic is that of :mod:`.sgm`, in the same order, so on the same
+cost the disparities are equal to the bit (the tests hold them so).
 """
 
 from __future__ import annotations
