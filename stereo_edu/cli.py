@@ -105,8 +105,9 @@ def _match_options(args) -> dict:
     params = dict(args.param)
     if args.checkpoint is not None:
         params["checkpoint"] = args.checkpoint
+    fuse = {} if args.fuse else {"fuse": False}              # learned matchers take no fuse
     return dict(method=args.method, cost=args.cost, subpixel=args.subpixel, lr_check=args.lr_check,
-                speckles=args.speckles, fill=args.fill, **params)
+                speckles=args.speckles, fill=args.fill, **fuse, **params)
 
 
 def _cost_name(args) -> str:
@@ -312,6 +313,8 @@ def _add_match_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lr-check", action="store_true", help="drop pixels failing the left-right check")
     p.add_argument("--speckles", type=int, default=0, metavar="N", help="drop patches of <= N pixels")
     p.add_argument("--fill", action="store_true", help="fill holes (background interpolation + median)")
+    p.add_argument("--no-fuse", dest="fuse", action="store_false",
+                   help="run ad-census + sgm stage by stage, not as the fused compiled pass")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -72,6 +72,20 @@ def test_match_with_refinement_flags(tmp_path, pair):
     np.testing.assert_allclose(disp[1:-1, 6:-3], 3, atol=0.5)
 
 
+@pytest.mark.parametrize("flags, fuse", [([], True), (["--no-fuse"], False)])
+def test_match_fuses_ad_census_sgm_unless_told_not_to(tmp_path, pair, monkeypatch, flags, fuse):
+    import stereo_edu.cli as cli
+
+    seen = {}
+    real = cli.match
+    monkeypatch.setattr(cli, "match", lambda *a, **k: seen.update(k) or real(*a, **k))
+    out = tmp_path / "d.npy"
+    argv = ["match", str(pair[0]), str(pair[1]), "--max-disp", "5", "--method", "sgm", "--cost", "ad-census",
+            "--lr-check", *flags, "-o", str(out)]
+    assert main(argv) == 0
+    assert seen.get("fuse", True) is fuse and np.load(out).ndim == 2
+
+
 def test_eval_json_agrees_with_library(capsys):
     argv = ["eval", "motorcycle", "--method", "box", "-p", "radius=3", "--lr-check", "--json"]
     assert main(argv) == 0
