@@ -69,14 +69,10 @@ def _cost_row(wl, wr, il, ir, table, invalid, hamming, total, out):
             for d in range(n):
                 j = start + np.uint64(d)
                 total[d] = abs(a0 - ir[0, j]) + abs(a1 - ir[1, j]) + abs(a2 - ir[2, j])
-        else:
+        else:                                       # grey (images have 1 or 3 channels)
             a = il[0, x]
             for d in range(n):
                 total[d] = abs(a - ir[0, start + np.uint64(d)])
-            for c in range(1, C):
-                a = il[c, x]
-                for d in range(n):
-                    total[d] += abs(a - ir[c, start + np.uint64(d)])
         for d in range(n):
             out[x, d] = flat[np.int32(hamming[d]) * stride + np.int32(total[d])]
         for d in range(n, D):
