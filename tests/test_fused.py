@@ -144,3 +144,29 @@ def test_match_fuse_must_be_a_bool(rng):
     left, right = _pair(rng, (6, 9, 3))
     with pytest.raises(ValueError, match="fuse must be True or False, got 'yes'"):
         se.match(left, right, 4, cost="ad-census", method="sgm", fuse="yes")
+
+
+def test_scratch_is_kept_per_thread_and_shape(monkeypatch):
+    a = fused._scratch((4, 5, 6))
+    assert fused._scratch((4, 5, 6)) is a                   # the same shape again: kept
+    assert fused._scratch((4, 5, 7)) is not a               # another shape: a new one, kept instead
+    monkeypatch.setattr(fused, "KEEP_BYTES", 100)
+    big = fused._scratch((10, 10, 10))
+    assert fused._scratch((10, 10, 10)) is not big          # over KEEP_BYTES: never kept
+
+
+def test_threads_calling_at_once_get_their_own_results(rng):
+    """Two Python threads, two pairs: each thread has its own scratch, so neither sees the other's sums."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import numba
+
+    pairs = [_pair(rng, (40, 60, 3), shift=k) for k in (2, 5)]
+    alone = [fused.ad_census_sgm(*p, 8, radius=1) for p in pairs]
+    if numba.threading_layer() == "workqueue":              # not safe from several threads at once
+        pytest.skip("Numba's workqueue threading layer takes one calling thread at a time")
+    with ThreadPoolExecutor(2) as pool:
+        together = list(pool.map(lambda p: fused.ad_census_sgm(*p, 8, radius=1), pairs * 3))
+    for got, want in zip(together, alone * 3, strict=True):
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_array_equal(g, w)
