@@ -256,7 +256,7 @@ def test_bad_eps(rng, eps):
     (lambda c: agg.box(c, impl="fft"), r"impl must be one of 'integral', 'running', 'opencv', got 'fft'"),
     (lambda c: agg.box_sum(c, 1, impl="fft"), r"impl must be one of 'integral', 'running', 'opencv'"),
     (lambda c: agg.guided(c, np.zeros((5, 7)), radius=1, impl="opencv"),
-     r"impl must be one of 'fast', 'plain', got 'opencv'"),
+     r"impl must be one of 'auto', 'compiled', 'fast', 'plain', got 'opencv'"),
     (lambda c: agg.guided(c, np.zeros((5, 8, 3)), radius=1),
      r"left has size \(5, 8\) but cost has \(H, W\) = \(5, 7\)"),
     (lambda c: agg.guided(c, np.zeros((5, 7, 2)), radius=1), r"left must have shape \(H, W\) or \(H, W, 3\)"),

@@ -15,12 +15,14 @@ import cv2
 import numpy as np
 
 from .._checks import as_image, check_radius, check_volume
+from ._numba import resolve
 
 __all__ = ["BOX_IMPLS", "GUIDED_IMPLS", "window_count", "box_sum", "box", "guided", "bilateral", "cross",
            "sgm"]
 
 BOX_IMPLS = ("integral", "running", "opencv")
-GUIDED_IMPLS = ("fast", "plain")
+#: The implementations of :func:`guided`; "auto" is "compiled" where Numba imports, else "fast".
+GUIDED_IMPLS = ("auto", "compiled", "fast", "plain")
 
 
 def _check_eps(eps) -> float:
@@ -326,7 +328,7 @@ def _guided_fast(cost, img, radius, eps):
 
 
 def guided(cost: np.ndarray, left: np.ndarray, right: np.ndarray | None = None, *,
-           radius: int = 9, eps: float = 1e-4, impl: str = "fast") -> np.ndarray:
+           radius: int = 9, eps: float = 1e-4, impl: str = "auto") -> np.ndarray:
     """Guided-filter aggregation: each cost slice filtered with the left image as guide.
 
     Parameters
@@ -342,9 +344,17 @@ def guided(cost: np.ndarray, left: np.ndarray, right: np.ndarray | None = None, 
     eps : float
         A variance of the guide (intensities in [0, 1]): edges of the guide with
         a local variance well above ``eps`` are kept, flatter patches smoothed.
-    impl : {"fast", "plain"}
-        ``"plain"``: the formulas slice by slice in float64; ``"fast"``: the
-        same in the precision of ``cost``, fused, in place.
+    impl : {"auto", "compiled", "fast", "plain"}
+        ``"plain"`` is the teaching version: the formulas slice by slice in
+        float64; ``"fast"`` the same sums in the precision of ``cost``, fused, in
+        place, with OpenCV's box filter; ``"compiled"`` a Numba loop that filters
+        each slice in one pass down its rows, the slices shared out among the
+        cores (:mod:`stereo_edu.ref._compiled.guided`); ``"auto"`` (the default)
+        is ``"compiled"`` where Numba is installed, else ``"fast"``.  The tests
+        hold ``"compiled"`` to ``"plain"`` and ``"fast"`` as they hold ``"fast"``
+        to ``"plain"``: within 1e-5 + 1e-4 |q| on float32 costs (measured: up to
+        6e-6 with a colour guide and r = 1, 2.5e-6 on Motorcycle), and within
+        1e-13 + 1e-11 |q| on float64 ones.
 
     Returns
     -------
@@ -359,7 +369,10 @@ def guided(cost: np.ndarray, left: np.ndarray, right: np.ndarray | None = None, 
     mean_i(b)``, with ``mu_k`` and ``Sigma_k`` the mean and C x C covariance of
     ``I`` in ``w_k``; Hosni et al. (2013) filter cost volumes so.  The guide
     statistics are computed once, in float64.  ``q`` is linear in ``p`` and
-    reaches ``2 r`` away; as ``eps`` grows, ``q`` tends to a box of a box.
+    reaches ``2 r`` away; as ``eps`` grows, ``q`` tends to a box of a box.  On
+    the Motorcycle AD volume (D = 64, 500 x 741) with r = 9, on 2 cores,
+    ``"fast"`` took 0.71 s and ``"compiled"`` 0.20 s (30 ms of it the guide
+    statistics), 12-14x and 3.6-4.0x a 9 x 9 ``cv2.boxFilter`` per slice (51-57 ms).
 
     References
     ----------
@@ -380,8 +393,12 @@ def guided(cost: np.ndarray, left: np.ndarray, right: np.ndarray | None = None, 
     if guide.shape[:2] != cost.shape[1:]:
         raise ValueError(f"left has size {guide.shape[:2]} but cost has (H, W) = {cost.shape[1:]}")
     radius, eps = check_radius(radius, cost.shape[1:]), _check_eps(eps)
-    impl = _check_impl(impl, GUIDED_IMPLS)
+    impl = resolve(impl, GUIDED_IMPLS, fallback="fast")
     img = np.ascontiguousarray(guide.transpose(2, 0, 1), np.float64)   # (C, H, W)
+    if impl == "compiled":
+        from ._compiled import guided as _compiled
+
+        return _compiled.guided(cost, img, radius, eps)
     return (_guided_fast if impl == "fast" else _guided_plain)(cost, img, radius, eps)
 
 

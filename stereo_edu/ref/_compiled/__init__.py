@@ -3,7 +3,8 @@
 :mod:`.sgm` runs SGM's path recursion; :mod:`.cost` fills the census, AD and
 AD-Census volumes; :mod:`.disparity` holds winner-take-all for either view and
 the map refinements (speckles, hole filling, weighted median); :mod:`.cross`
-runs cross-based aggregation one disparity plane at a time; :mod:`.fused`
+and :mod:`.guided` run cross-based aggregation and the guided filter one
+disparity plane at a time; :mod:`.fused`
 runs AD-Census, SGM and winner-take-all as one pass without volumes
 (:mod:`stereo_edu.ref.fused`).  The tests hold each equal to its NumPy twin, or
 the fused pass to the stages it replaces.  The modules of :mod:`stereo_edu.ref` import these
