@@ -1,7 +1,9 @@
 """The user's pipeline: cost volume, aggregation, disparity, refinement.
 
 ``match`` = :func:`cost_volume` -> :func:`aggregate` -> winner-take-all ->
-optional subpixel, left-right check, speckle removal and hole filling.  Every
+optional subpixel, left-right check, speckle removal and hole filling; for
+AD-Census + SGM on 8-bit pairs the first three run as one compiled pass
+(:mod:`stereo_edu.ref.fused`, ``fuse=False`` to run them one by one).  Every
 stage is picked by name through :mod:`stereo_edu.registry`, so a student swaps
 ``method="box"`` for ``method="cross"`` and nothing else changes.
 """
