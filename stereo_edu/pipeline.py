@@ -10,6 +10,8 @@ stage is picked by name through :mod:`stereo_edu.registry`, so a student swaps
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 
 from . import registry
@@ -190,13 +192,21 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
     return refine(disp, left, speckles=speckles, fill=fill)
 
 
+def _keywords(fn) -> set[str]:
+    return {p.name for p in inspect.signature(fn).parameters.values() if p.kind is p.KEYWORD_ONLY}
+
+
+#: The options of the cost and of SGM that the fused pass takes too (``impl``, for one, it does not).
+_FUSED_COST = _keywords(fused.ad_census_sgm) & _keywords(ref_cost.ad_census)
+_FUSED_SGM = _keywords(fused.ad_census_sgm) & _keywords(ref_aggregate.sgm)
+
+
 def _fusable(raw, cost, method, subpixel, cost_params, params) -> bool:
     """Whether :func:`stereo_edu.ref.fused.ad_census_sgm` gives what the stages would (else they run,
     and report any bad option)."""
     return (cost == "ad-census" and method == "sgm" and not subpixel and numba_available()
             and all(getattr(image, "dtype", None) == np.uint8 for image in raw)
-            and set(cost_params) <= {"radius", "lambda_census", "lambda_ad"}
-            and set(params) <= {"p1", "p2", "paths", "adaptive_p2"})
+            and set(cost_params) <= _FUSED_COST and set(params) <= _FUSED_SGM)
 
 
 def select(volume: np.ndarray, *, subpixel: bool = False, lr_check: bool = False) -> np.ndarray:

@@ -169,7 +169,7 @@ def ad_census_sgm(left, right, max_disp: int, *, radius: int = 3, lambda_census:
     p1 = _sgm._real(p1, "p1", 0.0)
     p2 = _sgm._real(p2, "p2", p1)
     dirs = _sgm._directions(paths)
-    grey = _cost._grey(left, np.float64) * 255                   # for adaptive P2, as ref.sgm._p2_maps
+    grey = _sgm.grey_levels(left)                                # for adaptive P2
     use = np.array([r in dirs for r in ORDER])
     store = _scratch((H, W, max_disp))
     return sgm_wta(*inputs, *tables, use, p1, p2, grey, bool(adaptive_p2), np.float32(1 / len(dirs)), store)

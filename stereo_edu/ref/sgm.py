@@ -55,9 +55,15 @@ def _directions(paths) -> tuple[tuple[int, int], ...]:
     return dirs
 
 
+def grey_levels(left: np.ndarray) -> np.ndarray:
+    """The (H, W) float64 intensity that adaptive P2 compares: the channel mean of a checked
+    (H, W, C) image, in grey levels 0..255 (every implementation of SGM takes it from here)."""
+    return _grey(left, np.float64) * 255
+
+
 def _p2_maps(left, dirs, p1: float, p2: float, H: int, W: int) -> dict:
     """Per direction, ``P2(p) = max(P1, P2 / max(1, 255 |I(p) - I(p - r)|))`` as an (H, W) map."""
-    grey = _grey(left, np.float64) * 255                # (H, W), in grey levels
+    grey = grey_levels(left)
     maps = {}
     for dy, dx in dirs:
         diff = np.ones((H, W))                     # where p - r is outside, P2 is never used
@@ -234,7 +240,8 @@ def sgm(cost: np.ndarray, left: np.ndarray | None = None, right: np.ndarray | No
     if impl == "compiled":
         from ._compiled import sgm as _compiled
 
-        p2_stack = _compiled.p2_stack(left if adaptive_p2 else None, dirs, p1, p2, (H, W), cost.dtype)
+        p2_stack = _compiled.p2_stack(grey_levels(left) if adaptive_p2 else None, dirs, p1, p2, (H, W),
+                                      cost.dtype)
         return _compiled.sgm(cost, dirs, p1, p2_stack)                # divided by len(dirs) there
     p2maps = {None: p2}
     if adaptive_p2:

@@ -212,7 +212,8 @@ def _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, grey,
         for j in range(4):
             if use[k0 + j]:
                 p2_row(grey, y, k0 + j, p1, p2, adaptive, p2rows[j])
-        acc = own if (y < H // 2) == backward else store[y]
+        combine = (y < H // 2) == backward           # the other pass stored this row already
+        acc = own if combine else store[y]
         add = False
         if use[k0]:
             _horizontal(cost, L, p2rows[0], p1f, not backward, acc, add, scratch)
@@ -225,7 +226,7 @@ def _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, grey,
                 add = True
         if not add:                                 # no path of this half is used
             acc[:] = 0
-        if (y < H // 2) == backward:
+        if combine:
             _wta_row(acc, store[y], scale, y, s, best_r, arg_r, disp_l, disp_r)
 
 

@@ -7,15 +7,16 @@ Each SGM step depends on the previous pixel of its path, so NumPy must loop in
 Python over the scanline positions and pass the volume through memory ten
 times per step; compiled, the paths that enter a row from the previous one
 update it one disparity plane at a time, vectorised over x, and the horizontal
-path runs eight rows side by side, one per vector lane.
+path runs along a transposed copy of the row, vectorised over d.  (The fused
+pass of :mod:`.fused` keeps its rows in that (W, D) layout throughout; its
+kernels take the minimum over d on the bit patterns of non-negative costs,
+which these, open to any cost volume, cannot.)
 """
 
 from __future__ import annotations
 
 import numba
 import numpy as np
-
-from ..cost import _grey
 
 #: Order of the eight SGM directions (dy, dx) in the ``p2`` stack the kernels take:
 #: the forward pass (top row first) runs the first four, the backward pass the others.
@@ -179,14 +180,13 @@ def _p2_maps(grey, p1, p2, use, out):
             p2_row(grey, y, k, p1, p2, use[k], out[k, y])
 
 
-def p2_stack(left, dirs, p1: float, p2: float, shape, dtype) -> np.ndarray:
-    """(8, H, W) P2 of each direction of ORDER: ``p2`` everywhere, or with a checked ``left`` image
-    (H, W, C) the adaptive P2 of :func:`stereo_edu.ref.sgm.sgm` on the directions ``dirs``."""
+def p2_stack(grey, dirs, p1: float, p2: float, shape, dtype) -> np.ndarray:
+    """(8, H, W) P2 of each direction of ORDER: ``p2`` everywhere, or with ``grey``
+    (:func:`stereo_edu.ref.sgm.grey_levels`) the adaptive P2 on the directions ``dirs``."""
     out = np.empty((len(ORDER), *shape), dtype)
-    if left is None:
+    if grey is None:
         out[:] = p2
     else:
-        grey = _grey(left, np.float64) * 255        # as ref.sgm._p2_maps
         _p2_maps(grey, p1, p2, np.array([r in dirs for r in ORDER]), out)
     return out
 
