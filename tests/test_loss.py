@@ -86,3 +86,46 @@ def test_numpy_loss_errors():
         ref_loss(disp, disp.T, 4)
     with pytest.raises(ValueError, match="max_disp must be a positive integer, got True"):
         ref_loss(disp, disp, True)
+
+
+# ---- the likelihood loss (issue 16)
+
+
+def test_likelihood_loss_numpy_equals_torch(rng):
+    from stereo_edu.nn.disparity import likelihood_loss as nn_loss
+    from stereo_edu.ref.disparity import likelihood_loss as ref_loss
+
+    cost = rng.normal(size=(6, 5, 7)) * 3
+    gt = rng.uniform(-1, 6.5, (5, 7))                                 # some out of range
+    gt[0, :3] = np.nan
+    want = ref_loss(cost, gt, 6)
+    got = nn_loss(torch.from_numpy(cost)[None], torch.from_numpy(gt)[None], 6)
+    assert abs(got.item() - want) < 1e-12 and want > 0
+
+
+def test_likelihood_loss_is_smallest_at_the_truth_and_has_gradients():
+    from stereo_edu.nn.disparity import likelihood_loss, soft_argmin
+
+    gt = torch.full((1, 1, 1), 2.25)
+    peaked = torch.full((1, 6, 1, 1), 20.0)
+    peaked[0, 2], peaked[0, 3] = 0.0, 1.0986                         # p(2) : p(3) = 3 : 1
+    wrong = torch.full((1, 6, 1, 1), 20.0)
+    wrong[0, 0], wrong[0, 5] = 0.0, 0.0                               # two peaks whose mean is 2.5
+    assert likelihood_loss(peaked, gt, 6) < 1 < likelihood_loss(wrong, gt, 6)
+    assert abs(soft_argmin(peaked).item() - 2.25) < 1e-3
+    cost = torch.rand(2, 6, 3, 4, dtype=torch.float64, requires_grad=True)
+    gt = torch.rand(2, 3, 4, dtype=torch.float64) * 5
+    assert torch.autograd.gradcheck(lambda c: likelihood_loss(c, gt, 6), (cost,))
+
+
+def test_likelihood_loss_errors_and_no_valid_pixel():
+    from stereo_edu.nn.disparity import likelihood_loss
+
+    cost = torch.zeros(1, 4, 2, 2, requires_grad=True)
+    loss = likelihood_loss(cost, torch.full((1, 2, 2), float("nan")), 4)
+    loss.backward()
+    assert loss.item() == 0 and torch.isfinite(cost.grad).all()
+    with pytest.raises(ValueError, match="max_disp must be the cost's D = 4"):
+        likelihood_loss(cost, torch.zeros(1, 2, 2), 5)
+    with pytest.raises(ValueError, match=r"disp_gt must be a \(B, H, W\) = \(1, 2, 2\) tensor"):
+        likelihood_loss(cost, torch.zeros(2, 2), 4)

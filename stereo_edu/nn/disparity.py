@@ -11,7 +11,7 @@ import numbers
 
 import torch
 
-__all__ = ["soft_argmin", "disparity_loss"]
+__all__ = ["soft_argmin", "local_soft_argmin", "disparity_loss", "likelihood_loss"]
 
 
 def soft_argmin(cost: torch.Tensor, *, temperature: float = 1.0) -> torch.Tensor:
@@ -62,6 +62,33 @@ def soft_argmin(cost: torch.Tensor, *, temperature: float = 1.0) -> torch.Tensor
     return (prob * d).sum(dim=1)                                        # (B, H, W)
 
 
+
+
+def local_soft_argmin(cost: torch.Tensor, *, radius: int = 2) -> torch.Tensor:
+    """Soft-argmin over the ``2 radius + 1`` hypotheses around the (first) arg-min; ``(B, H, W)``.
+
+    Twin of :func:`stereo_edu.ref.disparity.local_soft_argmin`, which says why: the
+    expectation over the best peak only, so hypotheses far from it do not pull the estimate
+    towards the middle of the range.  Differentiable in the cost values inside the window.
+
+    Examples
+    --------
+    >>> cost = torch.tensor([0.0, 5.0, 5.0, 5.0, 0.1]).view(1, 5, 1, 1)
+    >>> local_soft_argmin(cost, radius=1).item() < 0.01 < 1.9 < soft_argmin(cost).item()
+    True
+    """
+    if not isinstance(cost, torch.Tensor) or cost.ndim != 4 or not cost.is_floating_point():
+        shape = tuple(cost.shape) if isinstance(cost, torch.Tensor) else type(cost).__name__
+        raise ValueError(f"cost must be a float (B, D, H, W) tensor, got {shape}")
+    if isinstance(radius, bool) or not isinstance(radius, numbers.Integral) or radius < 1:
+        raise ValueError(f"radius must be an int >= 1 (hypotheses on either side of the arg-min), "
+                         f"got {radius!r}")
+    B, D, H, W = cost.shape
+    best = cost.detach().argmin(dim=1, keepdim=True)                     # (B, 1, H, W)
+    d = torch.arange(D, device=cost.device).view(1, D, 1, 1)
+    near = (d - best).abs() <= radius
+    prob = torch.softmax(torch.where(near, -cost, torch.full_like(cost, -torch.inf)), dim=1)
+    return (prob * d.to(cost.dtype)).sum(dim=1)                          # (B, H, W)
 
 
 def disparity_loss(disp: torch.Tensor, disp_gt: torch.Tensor, max_disp: int) -> torch.Tensor:
@@ -117,3 +144,56 @@ def disparity_loss(disp: torch.Tensor, disp_gt: torch.Tensor, max_disp: int) -> 
     valid = torch.isfinite(gt) & (gt >= 0) & (gt < max_disp)            # (B, H, W)
     err = torch.where(valid, (disp - torch.where(valid, gt, 0)).abs(), 0)
     return err.sum() / valid.sum().clamp(min=1)
+
+
+def likelihood_loss(cost: torch.Tensor, disp_gt: torch.Tensor, max_disp: int) -> torch.Tensor:
+    """Mean negative log-likelihood of the ground truth under ``softmax(-cost)``, over valid pixels.
+
+    Parameters
+    ----------
+    cost : (B, D, H, W) float tensor
+        Aggregated cost; lower is better; ``D == max_disp``.
+    disp_gt : (B, H, W) tensor
+        Ground truth; NaN, infinite, negative or ``>= max_disp`` values mark pixels without one.
+    max_disp : int
+        The number D of disparities.
+
+    Returns
+    -------
+    loss : () tensor
+        ``mean over valid pixels of -[(1 - a) log p(d0) + a log p(d0 + 1)]`` with
+        ``p = softmax_d(-cost)``, ``d0 = floor(d_gt)``, ``a = d_gt - d0``; 0 (zero gradient)
+        where no pixel is valid.
+
+    Notes
+    -----
+    Twin of :func:`stereo_edu.ref.disparity.likelihood_loss`, which says when it is the
+    better loss: for a disparity read at the arg-min (or by
+    :func:`local_soft_argmin`) rather than by the paper's soft-argmin over all D.
+
+    Examples
+    --------
+    >>> cost = torch.tensor([0.0, 0.0, 9.0]).view(1, 3, 1, 1)       # p = (0.5, 0.5, ~0)
+    >>> round(likelihood_loss(cost, torch.tensor([[[0.5]]]), 3).item(), 4)   # -log 0.5
+    0.6932
+    """
+    if not isinstance(cost, torch.Tensor) or cost.ndim != 4 or not cost.is_floating_point():
+        shape = tuple(cost.shape) if isinstance(cost, torch.Tensor) else type(cost).__name__
+        raise ValueError(f"cost must be a float (B, D, H, W) tensor, got {shape}")
+    B, D, H, W = cost.shape
+    if isinstance(max_disp, bool) or not isinstance(max_disp, numbers.Integral) or max_disp != D:
+        raise ValueError(f"max_disp must be the cost's D = {D}, got {max_disp!r}")
+    if not isinstance(disp_gt, torch.Tensor) or tuple(disp_gt.shape) != (B, H, W):
+        got = tuple(disp_gt.shape) if isinstance(disp_gt, torch.Tensor) else type(disp_gt).__name__
+        raise ValueError(f"disp_gt must be a (B, H, W) = ({B}, {H}, {W}) tensor, got {got}")
+    gt = disp_gt.to(cost.dtype)
+    valid = torch.isfinite(gt) & (gt >= 0) & (gt < D)
+    gt = torch.where(valid, gt, torch.zeros_like(gt))
+    d0 = gt.floor().long().clamp(max=D - 1)
+    a = (gt - d0.to(gt.dtype))[:, None]                                  # (B, 1, H, W)
+    logp = torch.log_softmax(-cost, dim=1)
+    near = logp.gather(1, d0[:, None])
+    far = logp.gather(1, (d0 + 1).clamp(max=D - 1)[:, None])
+    nll = -((1 - a) * near + a * far)[:, 0]                              # (B, H, W)
+    n = valid.sum()
+    return torch.where(valid, nll, torch.zeros_like(nll)).sum() / n.clamp(min=1)

@@ -1,6 +1,6 @@
 """From a cost volume ``(D, H, W)`` to a disparity map ``(H, W)``, and the refinements after it.
 
-Selection: :func:`wta`, :func:`soft_argmin`, :func:`subpixel`; the other view:
+Selection: :func:`wta`, :func:`soft_argmin`, :func:`local_soft_argmin`, :func:`subpixel`; the other view:
 :func:`right_disparity`, :func:`wta_both_views`, :func:`lr_check`; the loss :func:`disparity_loss`.  The map
 refinements live in :mod:`stereo_edu.ref.refine` and are importable from here: small
 unreliable patches, :func:`remove_speckles`; filling the pixels left without an
@@ -18,8 +18,9 @@ from .._checks import check_disp, check_volume
 from ._numba import resolve
 from .refine import _float, _positive, fill_holes, remove_speckles, weighted_median  # the checks, shared
 
-__all__ = ["wta", "soft_argmin", "subpixel", "right_disparity", "wta_both_views", "lr_check",
-           "remove_speckles", "fill_holes", "weighted_median", "disparity_loss"]
+__all__ = ["wta", "soft_argmin", "local_soft_argmin", "subpixel", "right_disparity", "wta_both_views",
+           "lr_check",
+           "remove_speckles", "fill_holes", "weighted_median", "disparity_loss", "likelihood_loss"]
 
 
 def _compiled_argmin(cost: np.ndarray, impl, left: bool, right: bool) -> tuple | None:
@@ -107,6 +108,58 @@ def soft_argmin(cost: np.ndarray, *, temperature: float = 1.0) -> np.ndarray:
     prob /= prob.sum(axis=0, keepdims=True)
     d = np.arange(cost.shape[0], dtype=prob.dtype)[:, None, None]
     return (prob * d).sum(axis=0)
+
+
+def local_soft_argmin(cost: np.ndarray, *, radius: int = 2) -> np.ndarray:
+    """Soft-argmin over the ``2 radius + 1`` hypotheses around the arg-min: sub-pixel, range-robust.
+
+    Parameters
+    ----------
+    cost : (D, H, W) float ndarray
+        Matching cost; lower is better.
+    radius : int
+        >= 1; the window ``d* - radius .. d* + radius`` (cut at ``0`` and ``D - 1``) around the
+        first arg-min ``d*``.
+
+    Returns
+    -------
+    disp : (H, W) ndarray, float32 (float64 for a float64 cost)
+
+    Notes
+    -----
+    ``D(y, x) = sum_{|d - d*| <= r} d * softmax(-C)_d``, the softmax taken over the window
+    only.  Soft-argmin over all of D (:func:`soft_argmin`, Eq. (6) of the paper) is the mean
+    of the whole distribution: every hypothesis far from the best pulls it towards itself,
+    so on a flat or two-peaked cost it drifts towards the middle of the range, and the
+    more the range holds beyond the scene's disparities, the more.  Restricted to the
+    best peak it keeps winner-take-all's choice and soft-argmin's sub-pixel estimate
+    (the idea of the "single-modal" or top-k heads of later stereo networks).  It is
+    differentiable in the cost values inside the window (the arg-min itself is not).
+
+    Examples
+    --------
+    >>> cost = np.array([0.0, 5.0, 5.0, 5.0, 0.1]).reshape(5, 1, 1)   # two minima, d = 0 and 4
+    >>> round(float(soft_argmin(cost)[0, 0]), 3), round(float(local_soft_argmin(cost, radius=1)[0, 0]), 3)
+    (1.901, 0.007)
+    """
+    cost = check_volume(cost)
+    radius = _radius(radius)
+    D = cost.shape[0]
+    best = cost.argmin(axis=0)                                      # (H, W), the first minimum
+    d = np.arange(D).reshape(D, 1, 1)
+    near = np.abs(d - best) <= radius                               # (D, H, W)
+    z = np.where(near, cost.astype(_float(cost)) * -1, -np.inf)
+    z -= z.max(axis=0, keepdims=True)
+    prob = np.exp(z)
+    prob /= prob.sum(axis=0, keepdims=True)
+    return (prob * d.astype(prob.dtype)).sum(axis=0)
+
+
+def _radius(radius) -> int:
+    if isinstance(radius, bool) or not isinstance(radius, numbers.Integral) or radius < 1:
+        raise ValueError(f"radius must be an int >= 1 (hypotheses on either side of the arg-min), "
+                         f"got {radius!r}")
+    return int(radius)
 
 
 def subpixel(cost: np.ndarray, disp: np.ndarray) -> np.ndarray:
@@ -311,3 +364,61 @@ def disparity_loss(disp: np.ndarray, disp_gt: np.ndarray, max_disp: int) -> floa
     if not valid.any():
         return 0.0
     return float(np.abs(disp.astype(np.float64)[valid] - gt[valid]).mean())
+
+
+def likelihood_loss(cost: np.ndarray, disp_gt: np.ndarray, max_disp: int) -> float:
+    """Mean negative log-likelihood of the ground truth under ``softmax(-cost)``, over valid pixels.
+
+    Parameters
+    ----------
+    cost : (D, H, W) float ndarray
+        Aggregated cost; lower is better; ``D == max_disp``.
+    disp_gt : (H, W) ndarray
+        Ground truth; NaN, infinite, negative or ``>= max_disp`` values mark pixels without one.
+    max_disp : int
+
+    Returns
+    -------
+    loss : float
+        ``mean over valid pixels of -[(1 - a) log p(d0) + a log p(d0 + 1)]``, ``p =
+        softmax_d(-cost)``, ``d0 = floor(d_gt)``, ``a = d_gt - d0`` (the ground truth spread
+        over its two neighbouring hypotheses, so the loss is smallest when their
+        soft-argmin is ``d_gt``); 0.0 where no pixel is valid.
+
+    Notes
+    -----
+    The paper trains on the L1 error of the soft-argmin (Eq. (7), :func:`disparity_loss`).
+    That loss is satisfied by any distribution whose *mean* is right -- two peaks either side
+    of the truth will do -- which is what a disparity read over all D needs.  A disparity
+    read at the best peak (:func:`local_soft_argmin`, winner-take-all) needs the best peak
+    *at* the truth: this loss asks for that directly, pushing probability to the true
+    hypothesis and away from every other (Kendall et al. (2017) name the classification
+    view; later stereo networks train on it).  Where the learned part only chooses among
+    fixed costs (:mod:`stereo_edu.ref.windows`) it is the better-posed loss: it rewards the
+    proposal whose minimum sits at the truth at each pixel.
+
+    Examples
+    --------
+    >>> cost = np.array([0.0, 0.0, 9.0]).reshape(3, 1, 1)
+    >>> round(likelihood_loss(cost, np.array([[0.5]]), 3), 4)
+    0.6932
+    """
+    cost = check_volume(cost)
+    D = cost.shape[0]
+    disp_gt = check_disp(disp_gt, "disp_gt", cost.shape[1:])
+    if isinstance(max_disp, bool) or not isinstance(max_disp, numbers.Integral) or max_disp != D:
+        raise ValueError(f"max_disp must be the cost's D = {D}, got {max_disp!r}")
+    gt = disp_gt.astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(gt) & (gt >= 0) & (gt < D)
+    if not valid.any():
+        return 0.0
+    z = -cost.astype(np.float64)
+    z -= z.max(axis=0, keepdims=True)
+    logp = z - np.log(np.exp(z).sum(axis=0, keepdims=True))              # (D, H, W)
+    g = gt[valid]
+    d0 = np.minimum(np.floor(g).astype(int), D - 1)
+    a = g - d0
+    ys, xs = np.nonzero(valid)
+    near, far = logp[d0, ys, xs], logp[np.minimum(d0 + 1, D - 1), ys, xs]
+    return float(-((1 - a) * near + a * far).mean())
