@@ -241,8 +241,10 @@ def cmd_download(args) -> int:
 
 
 _TRAIN_FLAGS = ("steps", "batch", "crop", "features", "proposals", "max_disp", "aggregation",
-                "guidance_width", "cost", "fusion", "background", "optimizer", "lr", "schedule", "seed",
-                "bf16", "checkpoint_every", "val_every", "val_pairs", "val_motorcycle", "real")
+                "guidance_width", "cost", "fusion", "proposal_stream", "windows", "soft_argmin_radius",
+                "loss", "background", "optimizer", "lr", "schedule", "seed",
+                "bf16", "checkpoint_every", "val_every", "val_pairs", "val_motorcycle", "real",
+                "real_fraction")
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -251,6 +253,10 @@ def _size(text: str) -> tuple[int, int]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected HEIGHTxWIDTH such as 64x160, got {text!r}") from None
     return h, w
+
+
+def _windows(text: str) -> tuple[str, ...]:
+    return tuple(w.strip() for w in text.split(",") if w.strip())
 
 
 def cmd_train(args) -> int:
@@ -373,6 +379,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="two-stream fusion: max (default, Eq. 6 as written) or sum (guidance-weighted)")
     t.add_argument("--cost", help="learned (default: the paper's network), or census / ad: the aggregation "
                                   "alone on a classical cost volume")
+    t.add_argument("--proposal-stream", choices=("paper", "windows"),
+                   help="two-stream proposals: paper (default, Algorithm 1's learned 3x3x3 filters) or "
+                        "windows (classical boxes and guided filters the guidance chooses among; needs "
+                        "--fusion sum)")
+    t.add_argument("--windows", type=_windows, metavar="LIST",
+                   help="the windows of --proposal-stream windows, e.g. box:1,box:4,guided:9")
+    t.add_argument("--soft-argmin-radius", type=int, metavar="R",
+                   help="at inference, soft-argmin over the 2R+1 disparities around the arg-min "
+                        "(default 0: over all, the paper's Eq. (6))")
+    t.add_argument("--loss", choices=("l1", "likelihood"),
+                   help="l1 (default: the paper's L1 error of the soft-argmin) or likelihood (negative "
+                        "log-likelihood of the ground truth, for --soft-argmin-radius > 0)")
     t.add_argument("--background", type=float, help="synthetic background disparities up to this fraction "
                                                      "of --max-disp; default 0.9")
     t.add_argument("--optimizer", choices=("rmsprop", "adam"), help="default rmsprop (the paper)")
@@ -386,6 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--no-val-motorcycle", dest="val_motorcycle", action="store_const", const=False,
                    help="validate on the synthetic pairs only")
     t.add_argument("--real", metavar="FOLDER", help="also train on random crops of the pairs in FOLDER")
+    t.add_argument("--real-fraction", type=float, metavar="F",
+                   help="share of each batch taken from --real (default 0.5; 1: real crops only)")
     t.add_argument("--device", help="cpu (default), cuda, cuda:1, ...")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(run=cmd_train)

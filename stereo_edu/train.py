@@ -47,9 +47,10 @@ import numpy as np
 import torch
 
 from ._checks import check_int, check_number, check_positive_int
-from .nn.disparity import disparity_loss
+from .nn.disparity import disparity_loss, likelihood_loss
 from .nn.model import ModelConfig, StereoNet, load_checkpoint, save_checkpoint
 from .ref.model import AGGREGATIONS
+from .ref.windows import WINDOWS
 
 __all__ = ["TrainConfig", "train", "predict", "validate", "validation_pairs", "batch_at",
            "CHECKPOINT", "MODEL", "BEST", "HISTORY"]
@@ -58,6 +59,7 @@ __all__ = ["TrainConfig", "train", "predict", "validate", "validation_pairs", "b
 #: the validation with the lowest held-out synthetic EPE so far, and one row per validation.
 CHECKPOINT, MODEL, BEST, HISTORY = "checkpoint.pt", "model.pt", "best.pt", "history.csv"
 OPTIMIZERS = ("rmsprop", "adam")
+LOSSES = ("l1", "likelihood")
 SCHEDULES = ("constant", "cosine")
 #: Seed of the held-out synthetic validation pairs, the same for every run (training seeds are
 #: drawn from (seed, step, rank, item) and never meet it: the tags below keep the streams apart).
@@ -78,9 +80,17 @@ class TrainConfig:
         on tiny crops (a batch of one 64x128 crop leaves too few values per channel deep in the 3D net).
     crop : (int, int)
         Height and width of the training pairs; each at least 32 and a multiple of 2.
-    features, proposals, max_disp, aggregation, guidance_width, cost, census_radius, fusion :
+    features, proposals, max_disp, aggregation, guidance_width, cost, census_radius, fusion, \
+    proposal_stream, windows, soft_argmin_radius :
         The :class:`~stereo_edu.nn.model.ModelConfig` of the network; ``cost="census"`` (or
-        ``"ad"``) trains the aggregation alone on a classical cost volume.
+        ``"ad"``) trains the aggregation alone on a classical cost volume, and
+        ``proposal_stream="windows"`` offers it classical windows to choose among.
+    loss : {"l1", "likelihood"}
+        ``"l1"``: the paper's Eq. (7), the mean absolute error of the soft-argmin
+        (:func:`~stereo_edu.nn.disparity.disparity_loss`); ``"likelihood"``: the negative
+        log-likelihood of the ground truth under ``softmax(-C_a)``
+        (:func:`~stereo_edu.nn.disparity.likelihood_loss`), for a disparity read at the best
+        peak (``soft_argmin_radius`` > 0).
     background : float
         Upper end of the synthetic background's disparity range as a fraction of ``max_disp``
         (:func:`~stereo_edu.data.synthetic.make_pair`); 0.9 spreads the disparities over the
@@ -103,7 +113,10 @@ class TrainConfig:
         Also score the Motorcycle sample (full resolution, ``max_disp`` 64) at each validation.
     real : str, optional
         A dataset folder (anything :func:`stereo_edu.data.samples.iter_dataset` reads); when given,
-        every second pair of a batch is a random crop of one of its pairs.
+        a share ``real_fraction`` of each batch are random crops of its pairs.
+    real_fraction : float
+        In (0, 1]: batch item ``i`` is real where ``floor((i + 1) f) > floor(i f)``, so 0.5 makes
+        every second item real and 1 all of them.
     device : str
         "cpu", "cuda", "cuda:1", ...
     """
@@ -119,6 +132,10 @@ class TrainConfig:
     cost: str = "learned"
     census_radius: int = 3
     fusion: str = "max"
+    proposal_stream: str = "paper"
+    windows: tuple = WINDOWS
+    soft_argmin_radius: int = 0
+    loss: str = "l1"
     background: float = 0.9
     optimizer: str = "rmsprop"
     lr: float = 1e-4
@@ -131,6 +148,7 @@ class TrainConfig:
     val_size: tuple[int, int] = (128, 256)
     val_motorcycle: bool = True
     real: str | None = None
+    real_fraction: float = 0.5
     device: str = "cpu"
 
     def __post_init__(self):
@@ -150,20 +168,26 @@ class TrainConfig:
                              f"got {self.aggregation!r}")
         if self.optimizer not in OPTIMIZERS:
             raise ValueError(f"optimizer must be one of {', '.join(OPTIMIZERS)}, got {self.optimizer!r}")
+        if self.loss not in LOSSES:
+            raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {self.loss!r}")
         if self.schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {', '.join(SCHEDULES)}, got {self.schedule!r}")
         check_number("lr", self.lr, 0.0)
         check_number("background", self.background, 0.0, 0.95, lo_open=True)
-        self.model_config()                            # max_disp even, ... (ModelConfig's own checks)
+        check_number("real_fraction", self.real_fraction, 0.0, 1.0, lo_open=True)
+        object.__setattr__(self, "windows", self.model_config().windows)    # ModelConfig's own checks
+                                                                            # (max_disp even, ...)
 
     def model_config(self) -> ModelConfig:
         return ModelConfig(features=self.features, proposals=self.proposals, max_disp=self.max_disp,
                            aggregation=self.aggregation, guidance_width=self.guidance_width,
-                           cost=self.cost, census_radius=self.census_radius, fusion=self.fusion)
+                           cost=self.cost, census_radius=self.census_radius, fusion=self.fusion,
+                           proposal_stream=self.proposal_stream, windows=self.windows,
+                           soft_argmin_radius=self.soft_argmin_radius)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
-        d["crop"], d["val_size"] = list(self.crop), list(self.val_size)
+        d["crop"], d["val_size"], d["windows"] = list(self.crop), list(self.val_size), list(self.windows)
         return d
 
     @classmethod
@@ -171,7 +195,7 @@ class TrainConfig:
         unknown = sorted(set(d) - {f.name for f in dataclasses.fields(cls)})
         if unknown:
             raise ValueError(f"unknown TrainConfig fields: {', '.join(unknown)}")
-        return cls(**{k: tuple(v) if k in ("crop", "val_size") else v for k, v in d.items()})
+        return cls(**{k: tuple(v) if k in ("crop", "val_size", "windows") else v for k, v in d.items()})
 
 
 # ------------------------------------------------------------------------------------------- data
@@ -209,7 +233,7 @@ def batch_at(cfg: TrainConfig, step: int, rank: int = 0, real_samples=()) -> tup
     lefts, rights, disps = [], [], []
     for i in range(cfg.batch):
         key = (step, rank, i)
-        if real_samples and i % 2 == 1:
+        if real_samples and math.floor((i + 1) * cfg.real_fraction) > math.floor(i * cfg.real_fraction):
             left, right, disp = _real_crop(real_samples, cfg, key)
         else:
             s = make_pair(_seed(cfg.seed, _TRAIN_TAG, *key), size=cfg.crop, max_disp=cfg.max_disp,
@@ -455,8 +479,11 @@ def train(cfg: TrainConfig | None, out, *, resume: bool = False, progress: bool 
             for group in optimizer.param_groups:
                 group["lr"] = _lr_at(cfg, step)
             with _autocast(device, cfg.bf16):
-                disp = net(left, right)
-            loss = disparity_loss(disp.float(), disp_gt, cfg.max_disp)
+                volumes = net(left, right, return_volumes=True)
+            if cfg.loss == "likelihood":
+                loss = likelihood_loss(volumes["aggregated"].float(), disp_gt, cfg.max_disp)
+            else:
+                loss = disparity_loss(volumes["disp"].float(), disp_gt, cfg.max_disp)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             if _finite_gradients(model):
@@ -465,7 +492,7 @@ def train(cfg: TrainConfig | None, out, *, resume: bool = False, progress: bool 
                 skipped += 1
             step += 1
             seconds += time.perf_counter() - t
-            losses.append(loss.item())           # the L1 loss of Eq. 4: the EPE over the valid pixels
+            losses.append(loss.item())           # L1: the EPE over the valid pixels; or the likelihood loss
             bar.update(1)
             bar.set_postfix(loss=f"{np.mean(losses[-50:]):.3f}", refresh=False)
             if rank != 0:

@@ -209,7 +209,10 @@ def test_config_round_trip_and_defaults():
     assert ModelConfig().to_dict() == {"features": 32, "proposals": 8, "max_disp": 192,
                                        "aggregation": "two-stream", "guidance_width": 16, "box_radius": 2,
                                        "guided_radius": 4, "guided_eps": 1e-2, "cost": "learned",
-                                       "census_radius": 3, "fusion": "max"}
+                                       "census_radius": 3, "fusion": "max", "proposal_stream": "paper",
+                                       "windows": ["box:1", "box:2", "box:4", "box:8", "box:16", "guided:4",
+                                                   "guided:9"],
+                                       "soft_argmin_radius": 0}
 
 
 @pytest.mark.parametrize("field, value, match", [

@@ -29,10 +29,11 @@ from ._checks import check_pair
 from .aggregate import box, guided
 from .cost import ad, census
 from .cost_net import CostNet
-from .disparity import soft_argmin
+from .disparity import local_soft_argmin, soft_argmin
 from .features import FeatureExtractor
 from .two_stream import TwoStream
 from .volume import feature_volume
+from .windows import WindowStream
 
 __all__ = ["AGGREGATIONS", "COSTS", "FORMAT", "ModelConfig", "StereoNet", "save_checkpoint",
            "load_checkpoint"]
@@ -111,12 +112,15 @@ class StereoNet(nn.Module):
         else:
             self.features = self.cost_net = None
             self.log_scale = nn.Parameter(torch.tensor(math.log(INITIAL_COST_SCALE)))
-        self.aggregation = (TwoStream(config.proposals, config.guidance_width, config.aggregation,
-                                      config.fusion)
-                            if config.aggregation in TWO_STREAM_MODES else None)
-        if ((config.cost != "learned" or config.fusion == "sum") and self.aggregation is not None
-                and config.aggregation != "no-proposals"):
-            self.aggregation.proposal.reset_identity()       # start from the cost C0 itself
+        if config.proposal_stream == "windows":
+            self.aggregation = WindowStream(config.windows, config.guidance_width)
+        elif config.aggregation in TWO_STREAM_MODES:
+            self.aggregation = TwoStream(config.proposals, config.guidance_width, config.aggregation,
+                                         config.fusion)
+            if (config.cost != "learned" or config.fusion == "sum") and config.aggregation != "no-proposals":
+                self.aggregation.proposal.reset_identity()   # start from the cost C0 itself
+        else:
+            self.aggregation = None
 
     def extra_repr(self) -> str:
         return f"config={self.config}"
@@ -169,13 +173,25 @@ class StereoNet(nn.Module):
             volume = feature_volume(feat_left, feat_right, max_disp // 2)        # (B, 2F, D/2, H2, W2)
             del feat_left, feat_right
             cost = self.cost_net(volume, size=(max_disp, H, W))                  # (B, D, H, W): C0
+            aggregated, streams = self._aggregate(cost, left)                # (B, D, H, W)
         else:
-            cost = self._classical_cost(left, right, max_disp) * self.log_scale.exp()  # (B, D, H, W): C0
-        aggregated, streams = self._aggregate(cost, left)                    # (B, D, H, W)
+            raw = self._classical_cost(left, right, max_disp)               # (B, D, H, W) in [0, 1]
+            scale = self.log_scale.exp()
+            cost = raw * scale                                               # C0
+            if self.config.proposal_stream == "windows":
+                # The windows are linear in C0: filter the unscaled cost, whose confidence does
+                # not depend on the learned scale, then scale (the NumPy twin does the same).
+                aggregated, streams = self._aggregate(raw, left)
+                aggregated = aggregated * scale
+            else:
+                aggregated, streams = self._aggregate(cost, left)
         if aggregated.dtype in (torch.bfloat16, torch.float16):              # under autocast: a bf16
             aggregated = aggregated.float()                                  # disparity is 0.25 px coarse
         with torch.autocast(aggregated.device.type, enabled=False):
-            disp = soft_argmin(aggregated)                                   # (B, H, W)
+            if self.config.soft_argmin_radius and not self.training:
+                disp = local_soft_argmin(aggregated, radius=self.config.soft_argmin_radius)
+            else:
+                disp = soft_argmin(aggregated)                               # (B, H, W)
         if not return_volumes:
             return disp
         return {"disp": disp, "cost": cost, "aggregated": aggregated, **streams}

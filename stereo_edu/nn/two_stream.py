@@ -132,10 +132,13 @@ class GuidanceStream(nn.Module):
         Number G of proposals to weigh; >= 1.
     width : int
         Channels of the two hidden layers; >= 1.
+    extra : int
+        Input channels beside the image's three, passed to :meth:`forward` as ``extra``
+        (0 in the paper; the proposals' confidence in :class:`stereo_edu.nn.windows.WindowStream`).
 
     Notes
     -----
-    ``conv1``: Conv2d(3, width, 5, padding=2), ReLU; ``conv2``: Conv2d(width,
+    ``conv1``: Conv2d(3 + extra, width, 5, padding=2), ReLU; ``conv2``: Conv2d(width,
     width, 3, padding=1), ReLU; ``conv3``: Conv2d(width, G, 1); then a softmax
     over G: "the guidance is converted into probability value using the softmax
     method along the dimension of G".  The image, in [0, 1] at full resolution,
@@ -152,14 +155,17 @@ class GuidanceStream(nn.Module):
     (torch.Size([1, 3, 5, 7]), True)
     """
 
-    def __init__(self, proposals: int = 8, width: int = 16):
+    def __init__(self, proposals: int = 8, width: int = 16, extra: int = 0):
         super().__init__()
         G, width = check_positive(proposals, "proposals"), check_positive(width, "width")
-        self.conv1 = nn.Conv2d(3, width, 5, padding=2)
+        if isinstance(extra, bool) or not isinstance(extra, int) or extra < 0:
+            raise ValueError(f"extra must be an int >= 0 (more input channels), got {extra!r}")
+        self.extra = extra
+        self.conv1 = nn.Conv2d(3 + extra, width, 5, padding=2)
         self.conv2 = nn.Conv2d(width, width, 3, padding=1)
         self.conv3 = nn.Conv2d(width, G, 1)
 
-    def logits(self, image: torch.Tensor) -> torch.Tensor:
+    def logits(self, image: torch.Tensor, extra: torch.Tensor | None = None) -> torch.Tensor:
         """The guidance before the softmax, ``(B, G, H, W)``: what shows the image's structure.
 
         The softmax output sums to 1 over G, so its mean over G is ``1 / G`` at every pixel;
@@ -167,13 +173,21 @@ class GuidanceStream(nn.Module):
         show structure if it averages these scores.
         """
         check_image(image)
-        x = torch.relu(self.conv1(image - 0.5))                          # (B, width, H, W)
+        x = image - 0.5
+        want = (image.shape[0], self.extra, *image.shape[2:])
+        if (extra is None) != (self.extra == 0) or (extra is not None and tuple(extra.shape) != want):
+            got = None if extra is None else tuple(extra.shape)
+            what = f"a (B, {self.extra}, H, W) tensor" if self.extra else "None"
+            raise ValueError(f"extra must be {what} to match image {tuple(image.shape)}, got {got}")
+        if extra is not None:
+            x = torch.cat([x, extra.to(x.dtype)], dim=1)                 # (B, 3 + extra, H, W)
+        x = torch.relu(self.conv1(x))                                    # (B, width, H, W)
         x = torch.relu(self.conv2(x))
         return self.conv3(x)                                             # (B, G, H, W)
 
-    def forward(self, image: torch.Tensor) -> torch.Tensor:
-        # image: (B, 3, H, W) -> guidance (B, G, H, W)
-        return torch.softmax(self.logits(image), dim=1)
+    def forward(self, image: torch.Tensor, extra: torch.Tensor | None = None) -> torch.Tensor:
+        # image: (B, 3, H, W), extra: (B, E, H, W) or None -> guidance (B, G, H, W)
+        return torch.softmax(self.logits(image, extra), dim=1)
 
 
 def fuse(proposals: torch.Tensor, guidance: torch.Tensor, fusion: str = "max") -> torch.Tensor:

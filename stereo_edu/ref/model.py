@@ -25,13 +25,14 @@ from .._checks import _describe, check_max_disp, check_pair, check_positive_int
 from .aggregate import box, guided
 from .cost import _ad, _census
 from .cost_net import cost_net
-from .disparity import soft_argmin
+from .disparity import local_soft_argmin, soft_argmin
 from .features import feature_extractor
 from .two_stream import FUSIONS, MODES, check_fusion, two_stream
 from .volume import feature_volume
+from .windows import WINDOWS, parse_windows, window_stream
 
-__all__ = ["AGGREGATIONS", "COSTS", "FUSIONS", "INITIAL_COST_SCALE", "TWO_STREAM_MODES", "ModelConfig",
-           "forward", "sub_params"]
+__all__ = ["AGGREGATIONS", "COSTS", "FUSIONS", "INITIAL_COST_SCALE", "PROPOSAL_STREAMS", "TWO_STREAM_MODES",
+           "ModelConfig", "forward", "sub_params"]
 
 #: What follows the initial cost C0: the learned aggregation and its ablations (Table 4), none, or a
 #: classical filter of C0.
@@ -39,6 +40,11 @@ AGGREGATIONS = ("two-stream", "none", "no-guidance", "no-proposals", "box", "gui
 
 #: The aggregations run by :class:`stereo_edu.nn.two_stream.TwoStream` (its ``mode``).
 TWO_STREAM_MODES = MODES
+
+#: The proposal stream of ``aggregation="two-stream"``: the paper's learned separable 3x3x3 filters
+#: (Algorithm 1), or fixed classical windows of C0 that the guidance stream chooses among
+#: (:mod:`stereo_edu.ref.windows`).
+PROPOSAL_STREAMS = ("paper", "windows")
 
 #: Where C0 comes from: the paper's features and 3D network, or a classical cost of
 #: :mod:`stereo_edu.ref.cost` (absolute difference, census), with only the aggregation learned.
@@ -94,6 +100,23 @@ class ModelConfig:
         proposals (:func:`stereo_edu.nn.two_stream.fuse` says why).  With
         ``"sum"`` the proposal stream starts as the identity, so the network
         starts as the one without aggregation and learns what to add.
+    proposal_stream : str
+        One of :data:`PROPOSAL_STREAMS`, for ``aggregation="two-stream"``: ``"paper"``, the
+        learned 3x1x1, 1x3x1, 1x1x3 and 1x1x1 convolutions of Algorithm 1 (a 3x3x3 support),
+        or ``"windows"``, the classical windows of ``windows`` as fixed proposals and the
+        guidance stream, fed with the image and each proposal's confidence, choosing among
+        them (:mod:`stereo_edu.ref.windows`); then G is ``len(windows)`` (``proposals`` is
+        unused) and the fusion must be ``"sum"``.
+    windows : tuple of str
+        The proposals of ``proposal_stream="windows"``: ``"box:R"`` and ``"guided:R"``
+        (:data:`stereo_edu.ref.windows.WINDOWS` by default).
+    soft_argmin_radius : int
+        0: the disparity is soft-argmin over all D hypotheses (Eq. (6) of the paper).
+        ``r >= 1``: in ``eval()`` mode (and in :func:`forward`) it is soft-argmin over the
+        ``2 r + 1`` hypotheses around the arg-min
+        (:func:`stereo_edu.ref.disparity.local_soft_argmin`), which does not drift as
+        ``max_disp`` grows past the scene's disparities; training keeps the soft-argmin over
+        all D, whose gradient reaches every hypothesis, not only those near the current best.
 
     Notes
     -----
@@ -145,6 +168,9 @@ class ModelConfig:
     cost: str = "learned"
     census_radius: int = 3
     fusion: str = "max"
+    proposal_stream: str = "paper"
+    windows: tuple = WINDOWS
+    soft_argmin_radius: int = 0
 
     def __post_init__(self):
         checked = {
@@ -166,6 +192,24 @@ class ModelConfig:
             raise ValueError(f"aggregation must be one of {', '.join(map(repr, AGGREGATIONS))}, "
                              f"got {self.aggregation!r}")
         check_fusion(self.fusion)
+        if not isinstance(self.proposal_stream, str) or self.proposal_stream not in PROPOSAL_STREAMS:
+            raise ValueError(f"proposal_stream must be one of {', '.join(map(repr, PROPOSAL_STREAMS))}, "
+                             f"got {self.proposal_stream!r}")
+        windows = tuple(f"{kind}:{radius}" for kind, radius in parse_windows(self.windows))
+        if self.proposal_stream == "windows":
+            if self.aggregation != "two-stream":
+                raise ValueError("proposal_stream='windows' is a proposal stream of "
+                                 f"aggregation='two-stream', got aggregation={self.aggregation!r}")
+            if self.fusion != "sum":
+                raise ValueError("proposal_stream='windows' fuses by the guidance-weighted sum: pass "
+                                 "fusion='sum' (with fixed costs the paper's max keeps the worst-looking "
+                                 "proposal)")
+        object.__setattr__(self, "windows", windows)
+        radius = self.soft_argmin_radius
+        if isinstance(radius, bool) or not isinstance(radius, numbers.Integral) or radius < 0:
+            raise ValueError(f"soft_argmin_radius must be an int >= 0 (0: soft-argmin over all D), "
+                             f"got {self.soft_argmin_radius!r}")
+        checked["soft_argmin_radius"] = int(self.soft_argmin_radius)
         eps = self.guided_eps
         if (isinstance(eps, bool) or not isinstance(eps, numbers.Real) or not math.isfinite(eps)
                 or eps <= 0):
@@ -176,8 +220,10 @@ class ModelConfig:
             object.__setattr__(self, name, value)
 
     def to_dict(self) -> dict:
-        """The fields as a plain dict of str, int and float."""
-        return dataclasses.asdict(self)
+        """The fields as a plain dict of str, int, float and lists of str."""
+        d = dataclasses.asdict(self)
+        d["windows"] = list(self.windows)
+        return d
 
     @classmethod
     def from_dict(cls, d: Mapping) -> ModelConfig:
@@ -222,8 +268,9 @@ def _image_pair(left, right) -> tuple[np.ndarray, np.ndarray]:
     return left32, right32
 
 
-def _classical_cost(params: dict, config: ModelConfig, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-    """``exp(log_scale) * cost``: C0 ``(D, H, W)`` of a classical cost, in the dtype of the pair."""
+def _classical_cost(params: dict, config: ModelConfig, left: np.ndarray,
+                    right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The unscaled classical cost ``(D, H, W)`` in the dtype of the pair, and ``exp(log_scale)``."""
     if "log_scale" not in params:
         raise ValueError(f"params must hold 'log_scale' (the learned scale of the {config.cost!r} cost), "
                          f"got keys {', '.join(sorted(map(str, params))[:5]) or 'none'}")
@@ -234,7 +281,7 @@ def _classical_cost(params: dict, config: ModelConfig, left: np.ndarray, right: 
         cost = _ad(left, right, config.max_disp)
     else:
         cost = _census(left, right, config.max_disp, config.census_radius)
-    return cost * np.exp(log_scale.astype(left.dtype).reshape(()))
+    return cost, np.exp(log_scale.astype(left.dtype).reshape(()))
 
 
 def forward(params: dict[str, np.ndarray], config, left: np.ndarray, right: np.ndarray) -> np.ndarray:
@@ -322,12 +369,22 @@ def forward(params: dict[str, np.ndarray], config, left: np.ndarray, right: np.n
         volume = feature_volume(feat_left, feat_right, config.max_disp // 2)      # (2F, D/2, H2, W2)
         cost = cost_net(sub_params(params, "cost_net."), volume, size=(config.max_disp, H, W))  # (D, H, W)
     else:
-        cost = _classical_cost(params, config, left, right)                       # (D, H, W)
-    if config.aggregation in TWO_STREAM_MODES:
+        raw, scale = _classical_cost(params, config, left, right)                # (D, H, W), ()
+        cost = raw * scale                                                        # C0
+    if config.proposal_stream == "windows":
+        # The windows are linear in C0: they filter the unscaled classical cost, whose confidence
+        # does not depend on the learned scale, and the scale follows (as in nn.model.StereoNet).
+        if config.cost == "learned":
+            cost = window_stream(params, cost, left, windows=config.windows, prefix="aggregation.")
+        else:
+            cost = window_stream(params, raw, left, windows=config.windows, prefix="aggregation.") * scale
+    elif config.aggregation in TWO_STREAM_MODES:
         cost = two_stream(params, cost, left, mode=config.aggregation, fusion=config.fusion,
                           prefix="aggregation.")
     elif config.aggregation == "box":
         cost = box(cost, radius=config.box_radius)
     elif config.aggregation == "guided":
         cost = guided(cost, left, radius=config.guided_radius, eps=config.guided_eps)
+    if config.soft_argmin_radius:
+        return local_soft_argmin(cost, radius=config.soft_argmin_radius)         # (H, W)
     return soft_argmin(cost)                                                      # (H, W)

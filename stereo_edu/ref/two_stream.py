@@ -105,7 +105,7 @@ def proposals(params: dict[str, np.ndarray], cost: np.ndarray, *, prefix: str = 
 
 
 def guidance(params: dict[str, np.ndarray], image: np.ndarray, *, prefix: str = "guidance.",
-             dtype=None) -> np.ndarray:
+             dtype=None, extra: np.ndarray | None = None) -> np.ndarray:
     """The guidance stream: per-pixel weights over the G proposals (Algorithm 1, steps 5-7).
 
     Parameters
@@ -120,6 +120,9 @@ def guidance(params: dict[str, np.ndarray], image: np.ndarray, *, prefix: str = 
         Key prefix of the stream in ``params``.
     dtype : numpy dtype, optional
         Computation dtype; float64 for a float64 image, float32 otherwise.
+    extra : (E, H, W) ndarray, optional
+        More input channels, stacked after the image's three (``conv1.weight`` then has
+        ``3 + E`` input channels): the proposals' confidence in :mod:`stereo_edu.ref.windows`.
 
     Returns
     -------
@@ -141,6 +144,11 @@ def guidance(params: dict[str, np.ndarray], image: np.ndarray, *, prefix: str = 
     """
     image = _image(image, dtype)
     x = np.ascontiguousarray((image - image.dtype.type(0.5)).transpose(2, 0, 1))  # (3, H, W)
+    if extra is not None:
+        if not isinstance(extra, np.ndarray) or extra.ndim != 3 or extra.shape[1:] != x.shape[1:]:
+            raise ValueError(f"extra must be an (E, H, W) = (E, {x.shape[1]}, {x.shape[2]}) array to match "
+                             f"image, got {_describe(extra)}")
+        x = np.concatenate([x, extra.astype(x.dtype, copy=False)])               # (3 + E, H, W)
     x = relu(_conv(conv2d, params, prefix + "conv1.", x, 2))                      # (width, H, W)
     x = relu(_conv(conv2d, params, prefix + "conv2.", x, 1))
     z = _conv(conv2d, params, prefix + "conv3.", x, 0)                            # (G, H, W)

@@ -1,0 +1,83 @@
+"""The learned aggregation on the census cost against the classical windows on the same cost.
+
+    python bench/census_windows.py [--checkpoint FILE] [--samples DIR] [--json OUT]
+
+For every pair -- the bundled Motorcycle, and the pairs of ``--samples`` (by default
+``../shared/stereo-samples`` when it is there; none of them is ever trained on) -- it
+scores, each at the pair's own ``max_disp``, ``box`` (r = 4), ``guided`` (r = 9) and
+``sgm`` on the census cost, the learned windows (``census+two-stream``, the default
+checkpoint or ``--checkpoint``) and the paper's stream on the same cost
+(``CENSUS_PAPER_CHECKPOINT``).  Then the range check of issue 16: the KITTI pairs again at
+``max_disp`` 64, 128 and 192.  Middlebury is read by bad-2, KITTI by D1, every pixel with
+ground truth counted (a missing estimate is an error).  ``--json`` writes the rows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import stereo_edu as se
+from stereo_edu.data.samples import iter_dataset
+from stereo_edu.learned import CENSUS_CHECKPOINT, CENSUS_PAPER_CHECKPOINT
+
+ROOT = Path(__file__).resolve().parents[1]
+CLASSICAL = {"box": {}, "guided": {}, "sgm": {}}
+
+
+def _metric(name: str) -> str:
+    return "d1" if name.lower().startswith("kitti") else "bad2"
+
+
+def _score(sample, method: str, max_disp: int, **params) -> dict:
+    t = time.perf_counter()
+    disp = se.match(sample.left, sample.right, max_disp, method=method, **params)
+    seconds = time.perf_counter() - t
+    m = se.evaluate(disp, sample.disp_gt, valid=sample.valid)
+    return {"pair": sample.name, "method": method, "max_disp": max_disp, "seconds": round(seconds, 2),
+            "bad1": round(m["bad1"], 2), "bad2": round(m["bad2"], 2), "d1": round(m["d1"], 2),
+            "epe": round(m["epe"], 3)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--checkpoint", default=str(CENSUS_CHECKPOINT))
+    parser.add_argument("--samples", default=str(ROOT.parent / "shared" / "stereo-samples"))
+    parser.add_argument("--json", help="write the rows to this file (refused if it exists)")
+    parser.add_argument("--no-range", action="store_true", help="skip the KITTI range check")
+    args = parser.parse_args()
+    if args.json and Path(args.json).exists():
+        parser.error(f"--json {args.json} exists; choose another name")
+    pairs = [se.load_sample("motorcycle")]
+    if Path(args.samples).is_dir():
+        pairs += list(iter_dataset(args.samples))
+    rows = []
+    learned = {"census+two-stream": {"checkpoint": args.checkpoint},
+               "census+two-stream (paper stream)": {"checkpoint": str(CENSUS_PAPER_CHECKPOINT)}}
+    for s in pairs:
+        key = _metric(s.name)
+        for method, params in CLASSICAL.items():
+            rows.append(_score(s, method, s.max_disp, cost="census", **params))
+        for label, params in learned.items():
+            row = _score(s, "census+two-stream", s.max_disp, **params)
+            rows.append({**row, "method": label})
+        mine = [r for r in rows if r["pair"] == s.name]
+        print(f"{s.name} (max_disp {s.max_disp}, {key}):  "
+              + "  ".join(f"{r['method']} {r[key]:.2f}" for r in mine), flush=True)
+    if not args.no_range:
+        for s in (p for p in pairs if p.name.lower().startswith("kitti")):
+            for D in (64, 128, 192):
+                for method, params in (("box", {"cost": "census"}), ("census+two-stream",
+                                                                     {"checkpoint": args.checkpoint})):
+                    row = _score(s, method, D, **params)
+                    rows.append({**row, "range_check": True})
+                    print(f"range {s.name} max_disp {D}: {method} D1 {row['d1']:.2f}", flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()

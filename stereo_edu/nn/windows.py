@@ -1,0 +1,159 @@
+"""Learned aggregation with the support of real windows, in torch: classical windows as proposals.
+
+The paper's proposal stream sees a 3x3x3 neighbourhood of the cost; this one
+offers the guidance stream boxes of 3 to 33 pixels and guided filters, and
+learns only which of them to trust at each pixel (from the image and from each
+proposal's confidence).  The NumPy twin, and the reasons, are in
+:mod:`stereo_edu.ref.windows`; the state dict names (``guidance.conv1.weight``
+...) are those :func:`stereo_edu.ref.windows.window_stream` reads.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from ..ref.windows import GUIDED_EPS, MARGIN_SCALE, WINDOWS, parse_windows
+from .aggregate import box, guided
+from .two_stream import GuidanceStream, _check_cost_image, fuse
+
+__all__ = ["WindowStream", "window_proposals", "confidence", "WINDOWS"]
+
+#: Under torch.no_grad the windows filter this many bytes of cost at a time at most (the guided
+#: filter holds several volumes of the chunk's size); the result is the same.
+INFERENCE_CHUNK_BYTES = 128 << 20
+
+
+def window_proposals(cost: torch.Tensor, image: torch.Tensor, windows=WINDOWS) -> torch.Tensor:
+    """Each window of ``windows`` applied to ``cost (B, D, H, W)``: proposals ``(B, G, D, H, W)``.
+
+    Twin of :func:`stereo_edu.ref.windows.window_proposals` (a radius past the image is cut
+    to ``min(H, W) - 1``, which changes nothing); differentiable in the cost and the image.
+    When no gradient is asked for (``torch.no_grad``, or a classical cost, which needs none in
+    training either) a float32 cost on a CPU is filtered by the library's compiled classical
+    kernels (:func:`_proposals_by_the_references`), and any other large cost a chunk of
+    disparities at a time (each window filters every slice on its own, so the result is the
+    same).
+
+    Examples
+    --------
+    >>> P = window_proposals(torch.full((1, 2, 5, 6), 0.5), torch.zeros(1, 3, 5, 6), ["box:1", "guided:9"])
+    >>> P.shape, bool((P - 0.5).abs().max() < 1e-6)
+    (torch.Size([1, 2, 2, 5, 6]), True)
+    """
+    _check_cost_image(cost, image)
+    specs = parse_windows(windows)
+    B, D, H, W = cost.shape
+    limit = min(H, W) - 1
+    needs_grad = torch.is_grad_enabled() and (cost.requires_grad or image.requires_grad)
+    if not needs_grad and cost.device.type == "cpu" and cost.dtype == torch.float32:
+        return _proposals_by_the_references(cost, image, specs, limit)
+    chunk = D
+    if not needs_grad:
+        chunk = max(1, INFERENCE_CHUNK_BYTES // max(1, B * H * W * cost.element_size()))
+    out = cost.new_empty(B, len(specs), D, H, W) if chunk < D else None
+    planes = []
+    for g, (kind, radius) in enumerate(specs):
+        r = max(1, min(radius, limit))
+        apply = (lambda c, r=r: box(c, radius=r)) if kind == "box" else (
+            lambda c, r=r: guided(c, image, radius=r, eps=GUIDED_EPS))
+        if out is None:
+            planes.append(apply(cost))
+            continue
+        for d0 in range(0, D, chunk):
+            out[:, g, d0:d0 + chunk] = apply(cost[:, d0:d0 + chunk])
+    return out if out is not None else torch.stack(planes, dim=1)
+
+
+def _proposals_by_the_references(cost: torch.Tensor, image: torch.Tensor, specs, limit: int) -> torch.Tensor:
+    """The same proposals by :mod:`stereo_edu.ref.aggregate`'s compiled box and guided filters.
+
+    Where nothing needs a gradient the library's classical kernels serve, several times faster
+    than torch's pooling: on the Motorcycle census volume (D = 64) the
+    default windows take about 1 s this way, against 10 s or so with the torch twins.  They
+    agree to float32 rounding (the tests hold them within 1e-5).
+    """
+    from ..ref.aggregate import box as ref_box
+    from ..ref.aggregate import guided as ref_guided
+
+    costs = cost.numpy()
+    images = image.permute(0, 2, 3, 1).contiguous().numpy()
+    out = torch.empty(cost.shape[0], len(specs), *cost.shape[1:], dtype=cost.dtype)
+    for b in range(cost.shape[0]):
+        for g, (kind, radius) in enumerate(specs):
+            r = max(1, min(radius, limit))
+            plane = (ref_box(costs[b], radius=r) if kind == "box"
+                     else ref_guided(costs[b], images[b], radius=r, eps=GUIDED_EPS))
+            out[b, g] = torch.from_numpy(plane)
+    return out
+
+
+def confidence(proposals: torch.Tensor) -> torch.Tensor:
+    """Each proposal's best cost and its margin, ``(B, 2 G, H, W)``; constants of the graph.
+
+    Twin of :func:`stereo_edu.ref.windows.confidence`: ``min_d P_g``, then
+    ``MARGIN_SCALE * (m2 - m1)`` with ``m2`` the lowest cost at least 2 disparities away from
+    the (first) arg-min; 0 where no such disparity exists.  Computed without gradient: the
+    guidance reads them as inputs, as it reads the image.
+
+    Examples
+    --------
+    >>> confidence(torch.tensor([3.0, 0.0, 1.0, 2.0, 0.5]).view(1, 1, 5, 1, 1)).flatten()
+    tensor([0., 5.])
+    """
+    with torch.no_grad():
+        B, G, D, H, W = proposals.shape
+        m1, best = proposals.min(dim=2)                                        # (B, G, H, W) each
+        d = torch.arange(D, device=proposals.device).view(1, 1, D, 1, 1)
+        far = (d - best[:, :, None]).abs() >= 2
+        m2 = torch.where(far, proposals, torch.full_like(proposals, torch.inf)).amin(dim=2)
+        margin = torch.where(torch.isfinite(m2), m2 - m1, torch.zeros_like(m1))
+        return torch.cat([m1, margin * MARGIN_SCALE], dim=1)
+
+
+class WindowStream(nn.Module):
+    """Learned per-pixel choice among classical windows of the cost (the paper's guidance, real support).
+
+    Parameters
+    ----------
+    windows : sequence of str
+        The proposals, ``"box:R"`` and ``"guided:R"`` (:data:`stereo_edu.ref.windows.WINDOWS`
+        by default); G is their number.
+    width : int
+        Hidden channels of the guidance stream.
+
+    Notes
+    -----
+    ``forward(C0, I) = sum_g softmax_g(guidance(I, confidence(P)))_g * P_g`` with
+    ``P = window_proposals(C0, I)``: no weights in the proposals, the paper's guidance
+    stream (:class:`~stereo_edu.nn.two_stream.GuidanceStream`) with ``2 G`` more input
+    channels, the guidance-weighted sum as the fusion.  Parameters: those of the guidance,
+    ``25 (3 + 2 G) width + 9 width^2 + G width`` weights and ``2 width + G`` biases
+    (9,255 for the default G = 7 and width 16).
+
+    Examples
+    --------
+    >>> net = WindowStream(["box:1", "box:4"], width=4)
+    >>> net(torch.rand(2, 6, 8, 9), torch.rand(2, 3, 8, 9)).shape
+    torch.Size([2, 6, 8, 9])
+    >>> sum(p.numel() for p in WindowStream().parameters())
+    9255
+    """
+
+    def __init__(self, windows=WINDOWS, width: int = 16):
+        super().__init__()
+        self.windows = tuple(f"{k}:{r}" for k, r in parse_windows(windows))
+        G = len(self.windows)
+        self.proposals = G
+        self.guidance = GuidanceStream(G, width, extra=2 * G)
+
+    def extra_repr(self) -> str:
+        return f"windows={list(self.windows)}"
+
+    def forward(self, cost: torch.Tensor, image: torch.Tensor, *, return_streams: bool = False):
+        # cost: (B, D, H, W), image: (B, 3, H, W) -> aggregated (B, D, H, W)
+        _check_cost_image(cost, image)
+        P = window_proposals(cost, image, self.windows)                        # (B, G, D, H, W)
+        Gw = self.guidance(image, confidence(P))                               # (B, G, H, W)
+        out = fuse(P, Gw, "sum")
+        return (out, P, Gw) if return_streams else out

@@ -1,0 +1,266 @@
+"""Classical windows as the proposals of the learned aggregation (issue 16): NumPy == torch, gradients,
+properties, the local soft-argmin, the config and its errors."""
+
+import numpy as np
+import pytest
+import torch
+
+import stereo_edu as se
+from stereo_edu.nn import disparity as nn_disparity
+from stereo_edu.nn import windows as nn_windows
+from stereo_edu.nn.model import ModelConfig, StereoNet, load_checkpoint, save_checkpoint
+from stereo_edu.nn.two_stream import GuidanceStream
+from stereo_edu.ref import disparity as ref_disparity
+from stereo_edu.ref import windows as ref_windows
+from stereo_edu.ref.model import forward
+from tests.test_model import _params, _torch, one_training_step
+
+WINDOWS = ("box:1", "box:3", "guided:2", "guided:40")       # guided:40 is cut to the image
+SMALL = dict(max_disp=8, guidance_width=6, aggregation="two-stream", fusion="sum", proposal_stream="windows",
+             windows=WINDOWS)
+
+
+def _pair(rng, H=20, W=30):
+    """A random float64 pair, exact in float32."""
+    return [rng.random((H, W, 3)).astype(np.float32).astype(np.float64) for _ in range(2)]
+
+
+def _stream(seed=0, windows=WINDOWS, width=6, dtype=torch.float64):
+    torch.manual_seed(seed)
+    net = nn_windows.WindowStream(windows, width).to(dtype)
+    with torch.no_grad():
+        net.guidance.conv3.weight.mul_(20)                   # far from uniform weights: the test has teeth
+    return net
+
+
+# ---- NumPy == torch
+
+
+def test_proposals_and_confidence_numpy_equal_torch_float64(rng):
+    cost = rng.random((7, 20, 30))
+    image = rng.random((20, 30, 3)).astype(np.float32).astype(np.float64)   # the guided guide is float32
+    want = ref_windows.window_proposals(cost, image, WINDOWS)
+    got = nn_windows.window_proposals(torch.from_numpy(cost)[None], _torch(image), WINDOWS)[0].numpy()
+    assert want.shape == (4, 7, 20, 30) and want.dtype == np.float64
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    conf = ref_windows.confidence(want)
+    np.testing.assert_allclose(nn_windows.confidence(torch.from_numpy(want)[None])[0].numpy(), conf,
+                               rtol=0, atol=1e-12)
+    assert conf.shape == (8, 20, 30) and (conf[4:] >= 0).all() and conf[4:].std() > 0
+
+
+def test_inference_by_the_compiled_references_equals_the_torch_twins(rng):
+    cost = torch.from_numpy(rng.random((2, 6, 20, 30)).astype(np.float32))
+    image = torch.from_numpy(rng.random((2, 3, 20, 30)).astype(np.float32))
+    slow = nn_windows.window_proposals(cost.clone().requires_grad_(), image, WINDOWS)     # torch's ops
+    fast = nn_windows.window_proposals(cost, image, WINDOWS)                 # no gradient asked for
+    assert slow.requires_grad and not fast.requires_grad
+    torch.testing.assert_close(fast, slow, rtol=0, atol=1e-5)
+
+
+def test_chunks_give_the_same_proposals(rng, monkeypatch):
+    cost = torch.from_numpy(rng.random((1, 6, 20, 30)))
+    image = torch.from_numpy(rng.random((1, 3, 20, 30)))
+    whole = nn_windows.window_proposals(cost.requires_grad_(), image, WINDOWS).detach()
+    monkeypatch.setattr(nn_windows, "INFERENCE_CHUNK_BYTES", 20 * 30 * 8 * 4)           # 4 slices a chunk
+    with torch.no_grad():
+        chunked = nn_windows.window_proposals(cost, image, WINDOWS)                    # float64: chunks
+    assert nn_windows.INFERENCE_CHUNK_BYTES < 6 * 20 * 30 * 8
+    torch.testing.assert_close(chunked, whole, rtol=0, atol=1e-12)
+
+
+def test_stream_numpy_equals_torch(rng):
+    cost = rng.random((7, 20, 30))
+    image = rng.random((20, 30, 3)).astype(np.float32).astype(np.float64)   # the guided guide is float32
+    net = _stream()
+    params = {f"aggregation.{k}": v for k, v in _params(net).items()}
+    want = ref_windows.window_stream(params, cost, image, windows=WINDOWS, prefix="aggregation.")
+    with torch.no_grad():
+        out, P, Gw = net(torch.from_numpy(cost)[None], _torch(image), return_streams=True)
+    np.testing.assert_allclose(out[0].numpy(), want, rtol=0, atol=1e-12)
+    assert Gw.max(dim=1).values.mean() > 0.3 and Gw.std() > 0.05     # not uniform (1 / G = 0.25)
+    net32 = _stream(dtype=torch.float32)                        # float32: loose
+    with torch.no_grad():
+        out32 = net32(torch.from_numpy(cost).float()[None], _torch(image).float())
+    np.testing.assert_allclose(out32[0].numpy(), want, rtol=0, atol=1e-4)
+
+
+@pytest.mark.parametrize("cost", ["census", "ad", "learned"])
+def test_model_numpy_equals_torch_float64(rng, cost):
+    cfg = ModelConfig(**SMALL, cost=cost, features=2, soft_argmin_radius=2)
+    torch.manual_seed(0)
+    net = StereoNet(cfg).double().eval()
+    with torch.no_grad():
+        net.aggregation.guidance.conv3.weight.mul_(20)
+    left, right = _pair(rng)
+    with torch.no_grad():
+        out = net(_torch(left), _torch(right), return_volumes=True)
+    want = forward(_params(net), cfg, left, right)
+    assert want.dtype == np.float64 and out["disp"].std() > 0.1
+    assert np.abs(out["disp"][0].numpy() - want).max() < 1e-6
+    assert set(out) == {"disp", "cost", "aggregated", "proposals", "guidance"}
+
+
+# ---- gradients and properties
+
+
+def test_gradcheck_through_the_guidance_and_the_proposals(rng):
+    """The learned weights get exact gradients; the cost gets those of the proposals.
+
+    The confidence is an input of the guidance, as the image is (no gradient flows back through
+    the arg-min it reads), so the cost's gradient is checked with the confidence held fixed.
+    """
+    from torch.func import functional_call
+
+    net = _stream(windows=("box:1", "guided:1"), width=2)
+    cost = torch.from_numpy(rng.random((1, 3, 5, 6))).requires_grad_()
+    image = torch.from_numpy(rng.random((1, 3, 5, 6)))
+    names = [k for k, _ in net.named_parameters()]
+    weights = tuple(p.detach().clone().requires_grad_() for p in net.parameters())
+    fn = lambda *w: functional_call(net, dict(zip(names, w, strict=True)), (cost.detach(), image))   # noqa: E731
+    assert torch.autograd.gradcheck(fn, weights)
+    conf = nn_windows.confidence(nn_windows.window_proposals(cost.detach(), image, net.windows))
+
+    def with_fixed_confidence(c):
+        P = nn_windows.window_proposals(c, image, net.windows)
+        return nn_windows.fuse(P, net.guidance(image, conf), "sum")
+
+    assert torch.autograd.gradcheck(with_fixed_confidence, (cost,))
+    torch.testing.assert_close(with_fixed_confidence(cost), net(cost, image))
+
+
+def test_a_constant_cost_stays_constant(rng):
+    image = rng.random((20, 30, 3)).astype(np.float32).astype(np.float64)   # the guided guide is float32
+    net = _stream()
+    with torch.no_grad():
+        out = net(torch.full((1, 5, 20, 30), 0.375, dtype=torch.float64), _torch(image))
+    assert (out - 0.375).abs().max() < 1e-12
+
+
+def test_a_shift_by_k_gives_k(rng):
+    """On a random texture shifted by 3 px, census + windows + the local soft-argmin give 3."""
+    right = rng.integers(0, 256, (24, 48, 3), dtype=np.uint8)
+    left = np.roll(right, 3, axis=1)
+    cfg = ModelConfig(**{**SMALL, "max_disp": 12}, cost="census", soft_argmin_radius=1)
+    torch.manual_seed(0)
+    net = StereoNet(cfg).eval()
+    with torch.no_grad():
+        disp = net(_torch(left).float() / 255, _torch(right).float() / 255)[0].numpy()
+    assert np.abs(disp[4:-4, 8:-4] - 3).max() < 0.05
+
+
+def test_local_soft_argmin_numpy_equals_torch_and_ignores_far_hypotheses(rng):
+    cost = rng.random((9, 6, 7))
+    want = ref_disparity.local_soft_argmin(cost, radius=2)
+    got = nn_disparity.local_soft_argmin(torch.from_numpy(cost)[None], radius=2)[0].numpy()
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    best = cost.argmin(axis=0)
+    assert np.abs(want - best).max() <= 2
+    wider = np.concatenate([cost, np.full((20, 6, 7), cost.min() + 0.5)])   # more hypotheses, none better
+    wider[9:] = np.maximum(wider[9:], cost.min(axis=0) + 0.5)
+    inside = best + 2 < 9                                        # windows that do not reach the new ones
+    assert inside.mean() > 0.5
+    np.testing.assert_allclose(ref_disparity.local_soft_argmin(wider, radius=2)[inside], want[inside],
+                               atol=1e-12)
+    assert np.abs(ref_disparity.soft_argmin(wider) - ref_disparity.soft_argmin(cost)).max() > 1
+
+
+def test_local_soft_argmin_is_only_at_inference(rng):
+    cfg = ModelConfig(**SMALL, cost="census", soft_argmin_radius=2)
+    torch.manual_seed(0)
+    net = StereoNet(cfg)
+    left, right = torch.rand(2, 1, 3, 16, 24, dtype=torch.float32)
+    with torch.no_grad():
+        train_disp, eval_disp = net.train()(left, right), net.eval()(left, right)
+        out = net(left, right, return_volumes=True)
+    agg = out["aggregated"]
+    torch.testing.assert_close(train_disp, nn_disparity.soft_argmin(agg))
+    torch.testing.assert_close(eval_disp, nn_disparity.local_soft_argmin(agg, radius=2))
+
+
+def test_one_training_step_moves_the_guidance(rng):
+    net, before = one_training_step(rng, ModelConfig(**SMALL, cost="census"))
+    moved = [k for k, v in net.state_dict().items() if not torch.equal(v, before[k])]
+    assert "log_scale" in moved and "aggregation.guidance.conv1.weight" in moved
+
+
+def test_checkpoint_round_trip(tmp_path):
+    cfg = ModelConfig(**SMALL, cost="census", soft_argmin_radius=2)
+    net = StereoNet(cfg)
+    save_checkpoint(tmp_path / "w.pt", net)
+    loaded, ckpt = load_checkpoint(tmp_path / "w.pt")
+    assert loaded.config == cfg and ckpt["config"]["windows"] == list(WINDOWS)
+    assert ModelConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_old_configs_read_as_the_paper():
+    d = ModelConfig().to_dict()
+    for key in ("proposal_stream", "windows", "soft_argmin_radius"):
+        d.pop(key)
+    cfg = ModelConfig.from_dict(d)
+    assert cfg.proposal_stream == "paper" and cfg.soft_argmin_radius == 0
+
+
+def test_train_config_carries_the_windows(tmp_path):
+    from stereo_edu.train import TrainConfig, train
+
+    cfg = TrainConfig(steps=2, crop=(32, 48), max_disp=16, cost="census", fusion="sum",
+                      proposal_stream="windows",
+                      windows=["box:1", "guided:2"], soft_argmin_radius=2, loss="likelihood", val_every=0,
+                      val_pairs=1,
+                      val_size=(32, 48), val_motorcycle=False)
+    assert cfg.windows == ("box:1", "guided:2")
+    assert TrainConfig.from_dict(cfg.to_dict()) == cfg
+    result = train(cfg, tmp_path / "run", progress=False)
+    model, _ = load_checkpoint(result["model"])
+    assert model.config.windows == ("box:1", "guided:2") and model.config.soft_argmin_radius == 2
+    assert result["history"][-1]["loss"] > 0
+    with pytest.raises(ValueError, match="loss must be one of l1, likelihood"):
+        TrainConfig(loss="l2")
+
+
+# ---- bad input
+
+
+@pytest.mark.parametrize("windows, match", [
+    (["cross:3"], "windows must be 'box:R' or 'guided:R'"),
+    (["box:0"], "windows must be 'box:R' or 'guided:R'"),
+    ("box:1", "non-empty list"),
+    ([], "non-empty list"),
+    (["box:1", "box:1"], "must not repeat"),
+])
+def test_bad_windows(windows, match):
+    with pytest.raises(ValueError, match=match):
+        ModelConfig(**{**SMALL, "windows": windows})
+
+
+def test_windows_need_two_stream_and_sum():
+    with pytest.raises(ValueError, match="fusion='sum'"):
+        ModelConfig(**{**SMALL, "fusion": "max"})
+    with pytest.raises(ValueError, match="aggregation='two-stream'"):
+        ModelConfig(**{**SMALL, "aggregation": "none"})
+    with pytest.raises(ValueError, match="proposal_stream must be one of"):
+        ModelConfig(**{**SMALL, "proposal_stream": "big"})
+    with pytest.raises(ValueError, match="soft_argmin_radius must be an int >= 0"):
+        ModelConfig(soft_argmin_radius=-1)
+
+
+def test_bad_radius_and_extra_channels():
+    with pytest.raises(ValueError, match="radius must be an int >= 1"):
+        ref_disparity.local_soft_argmin(np.zeros((3, 2, 2)), radius=0)
+    with pytest.raises(ValueError, match="radius must be an int >= 1"):
+        nn_disparity.local_soft_argmin(torch.zeros(1, 3, 2, 2), radius=1.5)
+    with pytest.raises(ValueError, match=r"extra must be a \(B, 4, H, W\) tensor"):
+        GuidanceStream(2, 4, extra=4)(torch.rand(1, 3, 5, 5), torch.rand(1, 3, 5, 5))
+    with pytest.raises(ValueError, match="extra must be None"):
+        GuidanceStream(2, 4)(torch.rand(1, 3, 5, 5), torch.rand(1, 3, 5, 5))
+    with pytest.raises(ValueError, match="image must have size"):
+        ref_windows.window_proposals(np.zeros((2, 5, 6)), np.zeros((5, 7, 3)))
+
+
+def test_the_census_method_runs_a_windows_checkpoint(tmp_path, rng):
+    cfg = ModelConfig(**SMALL, cost="census", soft_argmin_radius=2)
+    path = save_checkpoint(tmp_path / "c.pt", StereoNet(cfg))
+    left, right = (rng.integers(0, 256, (20, 30, 3), dtype=np.uint8) for _ in range(2))
+    disp = se.match(left, right, 8, method="census+two-stream", checkpoint=path)
+    assert disp.shape == (20, 30) and np.isfinite(disp).all()
