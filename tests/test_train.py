@@ -122,6 +122,21 @@ def test_real_pairs_fill_every_second_item(tmp_path, rng):
     assert result["step"] == 1
 
 
+@pytest.mark.parametrize("fraction, real_items", [(1.0, [0, 1, 2, 3]), (0.25, [3]), (0.5, [1, 3])])
+def test_real_fraction_chooses_the_real_items(tmp_path, rng, fraction, real_items):
+    _fake_scene(tmp_path / "data" / "scene", rng)
+    cfg = dataclasses.replace(TINY, batch=4, real=str(tmp_path / "data"), real_fraction=fraction)
+    _, _, disp = batch_at(cfg, 0, real_samples=list(iter_dataset(tmp_path / "data")))
+    got = [i for i in range(4) if torch.all(torch.isnan(disp[i]) | (disp[i] == 3.0))]
+    assert got == real_items
+
+
+@pytest.mark.parametrize("fraction", [0, -0.5, 1.5, float("nan"), True])
+def test_bad_real_fraction(fraction):
+    with pytest.raises(ValueError, match="real_fraction must be a number > 0 and <= 1"):
+        dataclasses.replace(TINY, real_fraction=fraction)
+
+
 def test_real_folder_without_pairs_is_refused(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises((ValueError, FileNotFoundError), match="empty"):
@@ -304,6 +319,23 @@ def test_an_interrupted_run_loses_at_most_one_interval(sig, tmp_path):
     assert resumed.wait(timeout=300) == 0 and unbroken.wait(timeout=300) == 0
     assert _states_equal(load_checkpoint(tmp_path / "run" / MODEL)[1]["model"],
                          load_checkpoint(tmp_path / "unbroken" / MODEL)[1]["model"])
+
+
+def test_cli_trains_the_windows_stream(tmp_path, capsys):
+    from stereo_edu.nn.model import load_checkpoint
+
+    flags = ["--cost", "census", "--fusion", "sum", "--proposal-stream", "windows", "--windows", "box:1,guided:2",
+             "--soft-argmin-radius", "2", "--loss", "likelihood"]
+    assert main(["train", "--out", str(tmp_path / "run"), *TINY_FLAGS, *flags]) == 0
+    model, ckpt = load_checkpoint(tmp_path / "run" / MODEL)
+    assert model.config.windows == ("box:1", "guided:2") and ckpt["extra"]["train"]["loss"] == "likelihood"
+    capsys.readouterr()
+    assert main(["train", "--out", str(tmp_path / "x"), "--proposal-stream", "windows"]) == 2
+    err = capsys.readouterr().err
+    assert "fusion='sum'" in err and len(err.strip().splitlines()) == 1
+    assert main(["train", "--out", str(tmp_path / "x"), "--fusion", "sum", "--proposal-stream", "windows",
+                 "--windows", "box:1,disc:3"]) == 2
+    assert "'box:R' or 'guided:R'" in capsys.readouterr().err
 
 
 def test_cli_train_and_its_errors(tmp_path, capsys):
