@@ -250,8 +250,11 @@ def fuse(proposals: torch.Tensor, guidance: torch.Tensor, fusion: str = "max") -
         got = tuple(guidance.shape) if isinstance(guidance, torch.Tensor) else type(guidance).__name__
         raise ValueError(f"guidance must be a float tensor (B, G, H, W) = ({B}, {G}, {H}, {W}) to match "
                          f"proposals, got {got}")
-    if fusion == "sum":
-        return torch.einsum("bgdhw,bghw->bdhw", proposals, guidance)           # (B, D, H, W)
+    if fusion == "sum":                     # sum_g P_g G_g, one proposal at a time: on a CPU several
+        out = proposals[:, 0] * guidance[:, 0, None]            # times faster than einsum here
+        for g in range(1, G):
+            out = out + proposals[:, g] * guidance[:, g, None]
+        return out                                                           # (B, D, H, W)
     return (proposals * guidance[:, :, None]).amax(dim=1)               # (B, D, H, W)
 
 

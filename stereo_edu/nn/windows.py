@@ -103,12 +103,16 @@ def confidence(proposals: torch.Tensor) -> torch.Tensor:
     """
     with torch.no_grad():
         B, G, D, H, W = proposals.shape
-        m1, best = proposals.min(dim=2)                                        # (B, G, H, W) each
-        d = torch.arange(D, device=proposals.device).view(1, 1, D, 1, 1)
-        far = (d - best[:, :, None]).abs() >= 2
-        m2 = torch.where(far, proposals, torch.full_like(proposals, torch.inf)).amin(dim=2)
-        margin = torch.where(torch.isfinite(m2), m2 - m1, torch.zeros_like(m1))
-        return torch.cat([m1, margin * MARGIN_SCALE], dim=1)
+        best, margins = [], []
+        for g in range(G):                          # one proposal at a time: one volume of scratch
+            P = proposals[:, g].clone()                                        # (B, D, H, W)
+            m1, arg = P.min(dim=1)                                             # (B, H, W) each
+            for step in (-1, 0, 1):                 # hide d* - 1 .. d* + 1 (cut at the ends)
+                P.scatter_(1, (arg + step).clamp(0, D - 1)[:, None], torch.inf)
+            m2 = P.amin(dim=1)
+            best.append(m1)
+            margins.append(torch.where(torch.isfinite(m2), m2 - m1, torch.zeros_like(m1)) * MARGIN_SCALE)
+        return torch.stack(best + margins, dim=1)
 
 
 class WindowStream(nn.Module):
