@@ -20,14 +20,20 @@ import numpy as np
 from . import registry
 from ._checks import check_max_disp, check_pair
 
-__all__ = ["CENSUS_CHECKPOINT", "DEFAULT_CHECKPOINT", "MAX_CHECKPOINT", "NONE_CHECKPOINT",
+__all__ = ["CENSUS_CHECKPOINT", "CENSUS_PAPER_CHECKPOINT", "DEFAULT_CHECKPOINT", "MAX_CHECKPOINT",
+           "NONE_CHECKPOINT",
            "census_two_stream", "two_stream", "with_max_disp"]
 
 #: Where the shipped checkpoint lives (``data/checkpoints/`` of the repository), once one is shipped.
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "two_stream.pt"
 
-#: The default checkpoint of ``"census+two-stream"`` (a config with ``cost="census"``), once one is shipped.
-CENSUS_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("census_two_stream.pt")
+#: The default checkpoint of ``"census+two-stream"`` (a config with ``cost="census"``): the guidance
+#: stream choosing among classical windows of the census cost (``proposal_stream="windows"``).
+CENSUS_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("census_windows.pt")
+
+#: The paper's proposal stream (3x3x3 support) learned on the census cost: the default of
+#: ``"census+two-stream"`` until the windows replaced it; ``checkpoint=CENSUS_PAPER_CHECKPOINT`` runs it.
+CENSUS_PAPER_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("census_two_stream.pt")
 
 #: The same network and recipe as the default with the paper's max fusion (Eq. 6 as written):
 #: chapter 05 reads it, ``method="two-stream", checkpoint=MAX_CHECKPOINT`` runs it.
@@ -139,16 +145,19 @@ def census_two_stream(left, right, max_disp: int, *, checkpoint=None, device: st
     Returns
     -------
     disp : (H, W) float32 ndarray
-        Soft-argmin disparity (Eq. 3 of the paper), dense.
+        Dense; soft-argmin (Eq. (6) of the paper) over all D, or around the arg-min where the
+        checkpoint's ``soft_argmin_radius`` says so (the default checkpoint: 2).
 
     Notes
     -----
-    C0 is the census cost (:func:`stereo_edu.nn.cost.census`, window radius
-    ``config.census_radius``) times one learned scale, and only the aggregation
-    of the config (the two streams, in the paper's model) is learned: a few
-    thousand parameters, against 2.8 million for the whole network.  This
-    tests the paper's claim that its aggregation helps "pipelines without cost
-    aggregation".
+    The default checkpoint offers the guidance stream classical windows of the cost --
+    boxes of 3 to 33 pixels and the guided filter -- and has learned which to trust at each
+    pixel (:mod:`stereo_edu.ref.windows`); :data:`CENSUS_PAPER_CHECKPOINT` holds the
+    paper's proposal stream learned on the same cost.  C0 is the census cost
+    (:func:`stereo_edu.nn.cost.census`, window radius ``config.census_radius``) times one
+    learned scale, and only the aggregation of the config is learned: a few thousand
+    parameters, against 2.8 million for the whole network.  This tests the paper's claim
+    that its aggregation helps "pipelines without cost aggregation".
     """
     return _run("census+two-stream", left, right, max_disp, checkpoint, CENSUS_CHECKPOINT, device,
                 cost="census")

@@ -204,8 +204,10 @@ def test_census_two_stream_refuses_other_costs(tmp_path, pair):
 def test_census_two_stream_without_a_checkpoint(pair, monkeypatch, tmp_path):
     import stereo_edu.learned as learned
 
-    assert learned.CENSUS_CHECKPOINT.name == "census_two_stream.pt"
-    assert learned.CENSUS_CHECKPOINT.parent == learned.DEFAULT_CHECKPOINT.parent
+    assert learned.CENSUS_CHECKPOINT.name == "census_windows.pt"
+    assert learned.CENSUS_PAPER_CHECKPOINT.name == "census_two_stream.pt"
+    folder = learned.DEFAULT_CHECKPOINT.parent
+    assert learned.CENSUS_CHECKPOINT.parent == learned.CENSUS_PAPER_CHECKPOINT.parent == folder
     monkeypatch.setattr(learned, "CENSUS_CHECKPOINT", tmp_path / "absent.pt")
     with pytest.raises(ValueError, match=r"method 'census\+two-stream' needs a trained network: pass "
                                          r"checkpoint=FILE \(--checkpoint FILE\); .*absent.pt"):

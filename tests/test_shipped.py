@@ -9,12 +9,20 @@ import pytest
 import torch
 
 import stereo_edu as se
-from stereo_edu.learned import CENSUS_CHECKPOINT, DEFAULT_CHECKPOINT, MAX_CHECKPOINT, NONE_CHECKPOINT
+from stereo_edu.learned import (
+    CENSUS_CHECKPOINT,
+    CENSUS_PAPER_CHECKPOINT,
+    DEFAULT_CHECKPOINT,
+    MAX_CHECKPOINT,
+    NONE_CHECKPOINT,
+)
 from stereo_edu.nn.model import load_checkpoint
 from stereo_edu.train import TrainConfig
 
-SHIPPED = {"two-stream": DEFAULT_CHECKPOINT, "census": CENSUS_CHECKPOINT, "max": MAX_CHECKPOINT,
-           "none": NONE_CHECKPOINT}
+SHIPPED = {"two-stream": DEFAULT_CHECKPOINT, "census": CENSUS_CHECKPOINT,
+           "census-paper": CENSUS_PAPER_CHECKPOINT, "max": MAX_CHECKPOINT, "none": NONE_CHECKPOINT}
+#: The checkpoints trained on synthetic pairs only; the others also on ../shared/real-train.
+SYNTHETIC_ONLY = {"two-stream", "census-paper", "max", "none"}
 pytestmark = pytest.mark.skipif(not all(p.is_file() for p in SHIPPED.values()),
                                 reason="no shipped checkpoints in this checkout")
 
@@ -30,13 +38,13 @@ def box_bad2(moto):
                        valid=moto.valid)["bad2"]
 
 
-def _bad2(moto, **kw) -> float:
-    disp = se.match(moto.left, moto.right, moto.max_disp, **kw)
+def _bad2(moto, max_disp=None, **kw) -> float:
+    disp = se.match(moto.left, moto.right, max_disp or moto.max_disp, **kw)
     return se.evaluate(disp, moto.disp_gt, valid=moto.valid)["bad2"]
 
 
-@pytest.mark.parametrize("path", SHIPPED.values(), ids=SHIPPED.keys())
-def test_shipped_checkpoints_are_small_model_files_read_with_weights_only(path, monkeypatch):
+@pytest.mark.parametrize("name, path", SHIPPED.items(), ids=SHIPPED.keys())
+def test_shipped_checkpoints_are_small_model_files_read_with_weights_only(name, path, monkeypatch):
     assert path.stat().st_size < 5e6
     calls = []
     real = torch.load
@@ -45,7 +53,10 @@ def test_shipped_checkpoints_are_small_model_files_read_with_weights_only(path, 
     assert calls and all(kw.get("weights_only") is True for kw in calls)
     assert "optimizer" not in ckpt and not model.training
     train = ckpt["extra"]["train"]
-    assert train["real"] is None                                                     # synthetic data only
+    if name in SYNTHETIC_ONLY:
+        assert train["real"] is None                                                 # synthetic data only
+    else:                                 # the training pool, never the evaluation samples
+        assert train["real"].rstrip("/").endswith("real-train") and "stereo-samples" not in train["real"]
     step, history = ckpt["extra"]["step"], json.loads(ckpt["extra"]["history"])
     assert history[-1]["step"] == step <= train["steps"]       # a finished run, or its best.pt
     assert all(torch.isfinite(p).all() for p in model.parameters())
@@ -90,3 +101,17 @@ def test_the_shipped_network_runs_at_another_disparity_range(moto):
     crop = (slice(100, 228), slice(300, 556))
     disp = se.match(moto.left[crop], moto.right[crop], 96, method="two-stream")
     assert disp.shape == (128, 256) and np.isfinite(disp).all() and 0 <= disp.min() and disp.max() <= 95
+
+
+def test_census_windows_beat_every_classical_window_on_the_same_cost(moto):
+    """Issue 16's target on Motorcycle (never trained on): below box, guided and SGM on census."""
+    learned = _bad2(moto, method="census+two-stream")
+    for method in ("box", "guided", "sgm"):
+        assert learned < _bad2(moto, method=method, cost="census"), method
+    assert learned < _bad2(moto, method="census+two-stream", checkpoint=CENSUS_PAPER_CHECKPOINT) - 5
+
+
+def test_census_windows_do_not_fall_as_the_range_grows(moto):
+    """Issue 16's range check: a wider max_disp than the scene needs costs the windows little."""
+    at = {D: _bad2(moto, method="census+two-stream", max_disp=D) for D in (64, 128)}
+    assert at[128] < at[64] + 1.0
