@@ -324,8 +324,8 @@ def test_an_interrupted_run_loses_at_most_one_interval(sig, tmp_path):
 def test_cli_trains_the_windows_stream(tmp_path, capsys):
     from stereo_edu.nn.model import load_checkpoint
 
-    flags = ["--cost", "census", "--fusion", "sum", "--proposal-stream", "windows", "--windows", "box:1,guided:2",
-             "--soft-argmin-radius", "2", "--loss", "likelihood"]
+    flags = ["--cost", "census", "--fusion", "sum", "--proposal-stream", "windows",
+             "--windows", "box:1,guided:2", "--soft-argmin-radius", "2", "--loss", "likelihood"]
     assert main(["train", "--out", str(tmp_path / "run"), *TINY_FLAGS, *flags]) == 0
     model, ckpt = load_checkpoint(tmp_path / "run" / MODEL)
     assert model.config.windows == ("box:1", "guided:2") and ckpt["extra"]["train"]["loss"] == "likelihood"

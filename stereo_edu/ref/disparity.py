@@ -102,11 +102,15 @@ def soft_argmin(cost: np.ndarray, *, temperature: float = 1.0) -> np.ndarray:
     """
     cost = check_volume(cost)
     temperature = _positive(temperature, "temperature")
-    z = cost.astype(_float(cost)) * (-1 / temperature)              # (D, H, W) logits
+    return _expected_disparity(cost.astype(_float(cost)) * (-1 / temperature))
+
+
+def _expected_disparity(z: np.ndarray) -> np.ndarray:
+    """``sum_d d * softmax_d(z)`` of the logits ``z (D, H, W)`` (``-inf``: left out), computed in place."""
     z -= z.max(axis=0, keepdims=True)                               # stable: the largest exponent is 0
     prob = np.exp(z, out=z)
     prob /= prob.sum(axis=0, keepdims=True)
-    d = np.arange(cost.shape[0], dtype=prob.dtype)[:, None, None]
+    d = np.arange(z.shape[0], dtype=prob.dtype)[:, None, None]
     return (prob * d).sum(axis=0)
 
 
@@ -148,11 +152,7 @@ def local_soft_argmin(cost: np.ndarray, *, radius: int = 2) -> np.ndarray:
     best = cost.argmin(axis=0)                                      # (H, W), the first minimum
     d = np.arange(D).reshape(D, 1, 1)
     near = np.abs(d - best) <= radius                               # (D, H, W)
-    z = np.where(near, cost.astype(_float(cost)) * -1, -np.inf)
-    z -= z.max(axis=0, keepdims=True)
-    prob = np.exp(z)
-    prob /= prob.sum(axis=0, keepdims=True)
-    return (prob * d.astype(prob.dtype)).sum(axis=0)
+    return _expected_disparity(np.where(near, cost.astype(_float(cost)) * -1, -np.inf))
 
 
 def _radius(radius) -> int:
