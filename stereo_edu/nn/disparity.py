@@ -11,6 +11,8 @@ import numbers
 
 import torch
 
+from ..ref.disparity import check_window_radius
+
 __all__ = ["soft_argmin", "local_soft_argmin", "disparity_loss", "likelihood_loss"]
 
 
@@ -80,9 +82,7 @@ def local_soft_argmin(cost: torch.Tensor, *, radius: int = 2) -> torch.Tensor:
     if not isinstance(cost, torch.Tensor) or cost.ndim != 4 or not cost.is_floating_point():
         shape = tuple(cost.shape) if isinstance(cost, torch.Tensor) else type(cost).__name__
         raise ValueError(f"cost must be a float (B, D, H, W) tensor, got {shape}")
-    if isinstance(radius, bool) or not isinstance(radius, numbers.Integral) or radius < 1:
-        raise ValueError(f"radius must be an int >= 1 (hypotheses on either side of the arg-min), "
-                         f"got {radius!r}")
+    check_window_radius(radius)
     B, D, H, W = cost.shape
     best = cost.detach().argmin(dim=1, keepdim=True)                     # (B, 1, H, W)
     d = torch.arange(D, device=cost.device).view(1, D, 1, 1)
@@ -141,7 +141,7 @@ def disparity_loss(disp: torch.Tensor, disp_gt: torch.Tensor, max_disp: int) -> 
         raise ValueError(f"max_disp must be a positive integer, got {max_disp!r}")
     # disp, disp_gt: (B, H, W)
     gt = disp_gt.to(disp.dtype)
-    valid = torch.isfinite(gt) & (gt >= 0) & (gt < max_disp)            # (B, H, W)
+    valid = _usable_gt(gt, max_disp)                                     # (B, H, W)
     err = torch.where(valid, (disp - torch.where(valid, gt, 0)).abs(), 0)
     return err.sum() / valid.sum().clamp(min=1)
 
@@ -187,7 +187,7 @@ def likelihood_loss(cost: torch.Tensor, disp_gt: torch.Tensor, max_disp: int) ->
         got = tuple(disp_gt.shape) if isinstance(disp_gt, torch.Tensor) else type(disp_gt).__name__
         raise ValueError(f"disp_gt must be a (B, H, W) = ({B}, {H}, {W}) tensor, got {got}")
     gt = disp_gt.to(cost.dtype)
-    valid = torch.isfinite(gt) & (gt >= 0) & (gt < D)
+    valid = _usable_gt(gt, D)
     gt = torch.where(valid, gt, torch.zeros_like(gt))
     d0 = gt.floor().long().clamp(max=D - 1)
     a = (gt - d0.to(gt.dtype))[:, None]                                  # (B, 1, H, W)
@@ -197,3 +197,8 @@ def likelihood_loss(cost: torch.Tensor, disp_gt: torch.Tensor, max_disp: int) ->
     nll = -((1 - a) * near + a * far)[:, 0]                              # (B, H, W)
     n = valid.sum()
     return torch.where(valid, nll, torch.zeros_like(nll)).sum() / n.clamp(min=1)
+
+
+def _usable_gt(gt: torch.Tensor, max_disp: int) -> torch.Tensor:
+    """Where the ground truth is usable: finite and in ``[0, max_disp)``."""
+    return torch.isfinite(gt) & (gt >= 0) & (gt < max_disp)

@@ -148,7 +148,6 @@ class WindowStream(nn.Module):
         super().__init__()
         self.windows = tuple(f"{k}:{r}" for k, r in parse_windows(windows))
         G = len(self.windows)
-        self.proposals = G
         self.guidance = GuidanceStream(G, width, extra=2 * G)
 
     def extra_repr(self) -> str:

@@ -147,7 +147,7 @@ def local_soft_argmin(cost: np.ndarray, *, radius: int = 2) -> np.ndarray:
     (1.901, 0.007)
     """
     cost = check_volume(cost)
-    radius = _radius(radius)
+    radius = check_window_radius(radius)
     D = cost.shape[0]
     best = cost.argmin(axis=0)                                      # (H, W), the first minimum
     d = np.arange(D).reshape(D, 1, 1)
@@ -155,7 +155,8 @@ def local_soft_argmin(cost: np.ndarray, *, radius: int = 2) -> np.ndarray:
     return _expected_disparity(np.where(near, cost.astype(_float(cost)) * -1, -np.inf))
 
 
-def _radius(radius) -> int:
+def check_window_radius(radius) -> int:
+    """``radius`` of :func:`local_soft_argmin` (and its torch twin) is an int >= 1."""
     if isinstance(radius, bool) or not isinstance(radius, numbers.Integral) or radius < 1:
         raise ValueError(f"radius must be an int >= 1 (hypotheses on either side of the arg-min), "
                          f"got {radius!r}")
@@ -358,12 +359,17 @@ def disparity_loss(disp: np.ndarray, disp_gt: np.ndarray, max_disp: int) -> floa
     disp_gt = check_disp(disp_gt, "disp_gt", disp.shape)
     if isinstance(max_disp, bool) or not isinstance(max_disp, numbers.Integral) or max_disp < 1:
         raise ValueError(f"max_disp must be a positive integer, got {max_disp!r}")
-    gt = disp_gt.astype(np.float64)
-    with np.errstate(invalid="ignore"):
-        valid = np.isfinite(gt) & (gt >= 0) & (gt < max_disp)
+    gt, valid = _usable_gt(disp_gt, max_disp)
     if not valid.any():
         return 0.0
     return float(np.abs(disp.astype(np.float64)[valid] - gt[valid]).mean())
+
+
+def _usable_gt(disp_gt: np.ndarray, max_disp: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ground truth in float64 and where it is usable: finite and in ``[0, max_disp)``."""
+    gt = disp_gt.astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        return gt, np.isfinite(gt) & (gt >= 0) & (gt < max_disp)
 
 
 def likelihood_loss(cost: np.ndarray, disp_gt: np.ndarray, max_disp: int) -> float:
@@ -408,9 +414,7 @@ def likelihood_loss(cost: np.ndarray, disp_gt: np.ndarray, max_disp: int) -> flo
     disp_gt = check_disp(disp_gt, "disp_gt", cost.shape[1:])
     if isinstance(max_disp, bool) or not isinstance(max_disp, numbers.Integral) or max_disp != D:
         raise ValueError(f"max_disp must be the cost's D = {D}, got {max_disp!r}")
-    gt = disp_gt.astype(np.float64)
-    with np.errstate(invalid="ignore"):
-        valid = np.isfinite(gt) & (gt >= 0) & (gt < D)
+    gt, valid = _usable_gt(disp_gt, D)
     if not valid.any():
         return 0.0
     z = -cost.astype(np.float64)
