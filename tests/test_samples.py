@@ -110,3 +110,46 @@ def test_iter_dataset_real_folders(shared_samples):
 
     assert [s.name for s in iter_dataset(shared_samples / "MiddEval3/trainingQ")] == ["Motorcycle"]
     assert [s.name for s in iter_dataset(shared_samples / "kitti2015/training")] == ["kitti2015/000046_10"]
+
+
+def test_kitti_frame_with_only_the_non_occluded_map(tmp_path, rng):
+    """Some copies of KITTI ship one map, disp_noc_0: it is the ground truth, and iter_dataset lists it."""
+    from stereo_edu.data.samples import iter_dataset
+
+    root = tmp_path / "training"
+    for d in ("image_2", "image_3", "disp_occ_0", "disp_noc_0"):
+        (root / d).mkdir(parents=True)
+    for frame in ("000001_10", "000005_10"):
+        for d in ("image_2", "image_3"):
+            Image.fromarray(rng.integers(0, 256, (5, 8, 3), dtype=np.uint8)).save(root / d / f"{frame}.png")
+    noc = np.full((5, 8), 7.25, np.float32)
+    noc[0] = np.nan
+    write_kitti_disp(root / "disp_occ_0" / "000001_10.png", np.full((5, 8), 3.0, np.float32))
+    write_kitti_disp(root / "disp_noc_0" / "000005_10.png", noc)
+    s = load_kitti_frame(root, 5)
+    assert s.valid.sum() == 32 and np.array_equal(s.nonocc, s.valid) and s.disp_gt[1, 1] == 7.25
+    assert [t.name for t in iter_dataset(root)] == ["kitti2015/000001_10", "kitti2015/000005_10"]
+    with pytest.raises(FileNotFoundError, match="000009_10"):
+        load_kitti_frame(root, 9)
+
+
+def test_sceneflow_folder(tmp_path, rng):
+    from stereo_edu.data.samples import iter_dataset, load_sceneflow_pair
+
+    folder = tmp_path / "flyingthings3d" / "TRAIN_A_0000_0006"
+    folder.mkdir(parents=True)
+    for name in ("left.png", "right.png"):
+        Image.fromarray(rng.integers(0, 256, (6, 9, 3), dtype=np.uint8)).save(folder / name)
+    disp = rng.uniform(0, 20.5, (6, 9)).astype(np.float32)
+    disp[0, 0] = 20.5
+    write_pfm(folder / "disp.pfm", disp)
+    s = load_sceneflow_pair(folder)
+    assert s.name == "TRAIN_A_0000_0006" and s.max_disp == 22 and s.nonocc is None
+    np.testing.assert_array_equal(s.disp_gt, disp)
+    assert [t.name for t in iter_dataset(tmp_path)] == ["TRAIN_A_0000_0006"]
+    write_pfm(folder / "disp.pfm", np.zeros((6, 9, 3), np.float32))
+    with pytest.raises(ValueError, match=r"disp.pfm: expected a grey \(Pf\) PFM"):
+        load_sceneflow_pair(folder)
+    (folder / "right.png").unlink()
+    with pytest.raises(FileNotFoundError, match="right.png"):
+        load_sceneflow_pair(folder)

@@ -25,7 +25,7 @@ from .io import (
 )
 
 __all__ = ["StereoSample", "load_sample", "load_middlebury_scene", "load_middlebury_classic",
-           "load_kitti_frame", "sample_names", "iter_dataset"]
+           "load_kitti_frame", "load_sceneflow_pair", "sample_names", "iter_dataset"]
 
 
 def load_middlebury_classic(folder, *, scale: float | None = None) -> StereoSample:
@@ -195,7 +195,9 @@ def load_kitti_frame(root, frame: str | int = 0, *, max_disp: int = 192) -> Ster
     -------
     StereoSample
         ``valid`` from ``disp_occ`` (every measured pixel, what KITTI ranks
-        on); ``nonocc`` from ``disp_noc`` when that folder exists.
+        on); ``nonocc`` from ``disp_noc`` when that folder exists.  A frame
+        with only a ``disp_noc`` map (some copies ship one map) takes it as
+        its ground truth, with ``nonocc`` equal to ``valid``.
     """
     root = Path(root)
     name = f"{frame:06d}_10" if isinstance(frame, int) else str(frame)
@@ -207,9 +209,13 @@ def load_kitti_frame(root, frame: str | int = 0, *, max_disp: int = 192) -> Ster
     l_dir, r_dir, occ_dir, noc_dir = _KITTI_LAYOUTS[version]
     left = read_image(root / l_dir / f"{name}.png")
     right = read_image(root / r_dir / f"{name}.png")
-    disp_gt = read_kitti_disp(root / occ_dir / f"{name}.png")
-    noc = root / noc_dir / f"{name}.png"
-    nonocc = np.isfinite(read_kitti_disp(noc)) if noc.is_file() else None
+    occ, noc = root / occ_dir / f"{name}.png", root / noc_dir / f"{name}.png"
+    if occ.is_file() or not noc.is_file():
+        disp_gt = read_kitti_disp(occ)                   # read_kitti_disp names a missing file
+        nonocc = np.isfinite(read_kitti_disp(noc)) if noc.is_file() else None
+    else:
+        disp_gt = read_kitti_disp(noc)
+        nonocc = np.isfinite(disp_gt)
     return _sample(f"{version}/{name}", left, right, disp_gt, nonocc, max_disp, None)
 
 
@@ -217,19 +223,45 @@ _MAX_DEPTH = 4          # how deep iter_dataset looks for scene folders
 
 
 def _kitti_frames(folder: Path) -> tuple[str, list[str]] | None:
-    """KITTI version and ground-truth frames of a ``training`` folder, else None."""
-    for version, (l_dir, _, occ_dir, _) in _KITTI_LAYOUTS.items():
+    """KITTI version and ground-truth frames (in ``disp_occ`` or, failing that, ``disp_noc``) of a
+    ``training`` folder, else None."""
+    for version, (l_dir, _, occ_dir, noc_dir) in _KITTI_LAYOUTS.items():
         if (folder / l_dir).is_dir():
-            return version, sorted(p.stem for p in (folder / occ_dir).glob("*_10.png"))
+            frames = {p.stem for d in (occ_dir, noc_dir) for p in (folder / d).glob("*_10.png")}
+            return version, sorted(frames)
     return None
 
 
+def load_sceneflow_pair(folder) -> StereoSample:
+    """Load a Scene Flow pair stored as one folder: ``left.png``, ``right.png``, ``disp.pfm``.
+
+    The disparity is the left view's, positive, in pixels (as FlyingThings3D ships it; the
+    dataset marks no pixel unknown, but non-finite values are treated as such).  ``max_disp`` is
+    one more than the largest disparity; there is no non-occluded mask.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: no such folder")
+    left, right = read_image(folder / "left.png"), read_image(folder / "right.png")
+    disp_gt = read_pfm(folder / "disp.pfm")
+    if disp_gt.ndim != 2:
+        raise ValueError(f"{folder / 'disp.pfm'}: expected a grey (Pf) PFM, got {disp_gt.shape}")
+    disp_gt = np.abs(disp_gt)                        # some copies store the left disparity negated
+    finite = disp_gt[np.isfinite(disp_gt)]
+    if finite.size == 0:
+        raise ValueError(f"{folder / 'disp.pfm'}: no finite disparity")
+    return _sample(folder.name, left, right, disp_gt, None, int(np.ceil(finite.max())) + 1, None)
+
+
 def _scene_kind(folder: Path) -> str | None:
-    """``"middeval3"``, ``"classic"`` or ``"kitti"`` for a folder with pairs and ground truth, else None."""
+    """``"middeval3"``, ``"sceneflow"``, ``"classic"`` or ``"kitti"`` for a folder with pairs and ground
+    truth, else None."""
     from .middlebury import _classic_layout
 
     if (folder / "im0.png").is_file() and (folder / "disp0GT.pfm").is_file():
         return "middeval3"
+    if all((folder / f).is_file() for f in ("left.png", "right.png", "disp.pfm")):
+        return "sceneflow"
     if _classic_layout(folder) is not None:
         return "classic"
     kitti = _kitti_frames(folder)
@@ -251,11 +283,13 @@ def _load_scene(folder: Path, kind: str):
         yield load_middlebury_classic(folder)
     elif kind == "middeval3":
         yield load_middlebury_scene(folder)
+    elif kind == "sceneflow":
+        yield load_sceneflow_pair(folder)
     else:
         version, frames = _kitti_frames(folder)
         if not frames:
             raise ValueError(f"{folder}: a {version} training folder without ground truth in "
-                             f"{_KITTI_LAYOUTS[version][2]}/")
+                             f"{_KITTI_LAYOUTS[version][2]}/ or {_KITTI_LAYOUTS[version][3]}/")
         for frame in frames:
             yield load_kitti_frame(folder, frame)
 
@@ -270,9 +304,10 @@ def iter_dataset(folder):
         down (e.g. ``MiddEval3/trainingQ``, a ``scenes2005/ThirdSize`` folder,
         or a tree that mixes datasets).  A scene folder is a MiddEval3 scene
         (``im0.png``, ``im1.png``, ``disp0GT.pfm``; ETH3D two-view alike), a
-        Middlebury 2001-2006 scene (:func:`load_middlebury_classic`), or a
-        KITTI 2012/2015 ``training`` folder (every ``*_10.png`` frame that has
-        ground truth).  Folders whose names start with ``.`` are skipped.
+        Middlebury 2001-2006 scene (:func:`load_middlebury_classic`), a Scene
+        Flow pair (``left.png``, ``right.png``, ``disp.pfm``:
+        :func:`load_sceneflow_pair`), or a KITTI 2012/2015 ``training`` folder
+        (every ``*_10.png`` frame that has ground truth).  Folders whose names start with ``.`` are skipped.
 
     Yields
     ------
@@ -297,5 +332,6 @@ def iter_dataset(folder):
         yield from _load_scene(sub, kind)
     if not found:
         raise ValueError(f"{folder}: no stereo pairs with ground truth here (expected MiddEval3 scene "
-                         "folders with im0.png, im1.png, disp0GT.pfm, Middlebury 2001-2006 scene folders "
+                         "folders with im0.png, im1.png, disp0GT.pfm, Scene Flow folders with left.png, "
+                         "right.png, disp.pfm, Middlebury 2001-2006 scene folders "
                          "(view1/view5/disp1, im2/im6/disp2, ...), or a KITTI training folder)")
