@@ -244,7 +244,7 @@ _TRAIN_FLAGS = ("steps", "batch", "crop", "features", "proposals", "max_disp", "
                 "guidance_width", "cost", "fusion", "proposal_stream", "windows", "soft_argmin_radius",
                 "loss", "background", "optimizer", "lr", "schedule", "seed",
                 "bf16", "checkpoint_every", "val_every", "val_pairs", "val_motorcycle", "real",
-                "real_fraction")
+                "real_fraction", "jitter")
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -265,15 +265,18 @@ def cmd_train(args) -> int:
     from .train import TrainConfig, train
 
     given = {k: getattr(args, k) for k in _TRAIN_FLAGS if getattr(args, k) is not None}
+    device = {} if args.device is None else {"device": args.device}
     if args.resume:
-        if given:
-            flags = ", ".join("--" + k.replace("_", "-") for k in given)
+        if given or args.init is not None:
+            flags = ", ".join("--" + k.replace("_", "-") for k in [*given, *(["init"] if args.init else [])])
             raise ValueError(f"--resume continues with the stored settings; leave out {flags} "
                              "(only --device may change)")
         cfg = (None if args.device is None
                else dataclasses.replace(_stored_config(args.out), device=args.device))
+    elif args.init is not None:
+        cfg = TrainConfig.fine_tune(args.init, **given, **device)
     else:
-        cfg = TrainConfig(**given, **({} if args.device is None else {"device": args.device}))
+        cfg = TrainConfig(**given, **device)
     import torch.distributed as dist
 
     try:
@@ -367,6 +370,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "Several processes: torchrun --nproc-per-node N -m stereo_edu train ...")
     t.add_argument("--out", required=True, help="run folder: checkpoint.pt, history.csv, model.pt at the end")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    t.add_argument("--init", metavar="CKPT",
+                   help="fine-tune: start from CKPT's weights and network (a flag that changes the "
+                        "network is refused; --max-disp may change) with a fresh optimizer and schedule")
     t.add_argument("--steps", type=int)
     t.add_argument("--batch", type=int, help="pairs per step (per process); default 2")
     t.add_argument("--crop", type=_size, metavar="HxW", help="training pair size; default 64x160")
@@ -403,9 +409,13 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--val-pairs", type=int, metavar="N")
     t.add_argument("--no-val-motorcycle", dest="val_motorcycle", action="store_const", const=False,
                    help="validate on the synthetic pairs only")
-    t.add_argument("--real", metavar="FOLDER", help="also train on random crops of the pairs in FOLDER")
+    t.add_argument("--real", metavar="FOLDER", nargs="+",
+                   help="also train on random crops of the pairs in these folders (each folder an equal "
+                        "share: a folder is drawn, then a pair of it)")
     t.add_argument("--real-fraction", type=float, metavar="F",
                    help="share of each batch taken from --real (default 0.5; 1: real crops only)")
+    t.add_argument("--no-jitter", dest="jitter", action="store_const", const=False,
+                   help="no per-view colour jitter of the real crops")
     t.add_argument("--device", help="cpu (default), cuda, cuda:1, ...")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(run=cmd_train)

@@ -10,9 +10,12 @@ or ``stereo-edu train --out runs/a --steps 2000 ...`` (the same fields as flags)
 
 * **Data.** Batch item ``i`` of step ``s`` is the synthetic pair
   :func:`~stereo_edu.data.synthetic.make_pair` of a seed drawn from ``(seed, s, rank, i)``
-  (and, with ``real=FOLDER``, every other item a random crop of a real pair there), so the data
-  of a step never depends on what ran before it: resuming at step ``s`` sees what an unbroken
-  run would have seen.
+  (and, with ``real=FOLDERS``, a share of the items random crops of the real pairs there, each
+  view's colours jittered on its own), so the data of a step never depends on what ran before it:
+  resuming at step ``s`` sees what an unbroken run would have seen.
+* **Fine-tuning.** ``init=CKPT`` starts from a checkpoint's weights with a fresh optimiser,
+  schedule and step count (:meth:`TrainConfig.fine_tune` takes the network's settings from the
+  checkpoint); the run's checkpoints record the parent's file name, SHA-256 and recipe.
 * **Loss.** Eq. 4 of the paper, the mean absolute error over the pixels with ground truth in
   ``[0, max_disp)`` (:func:`~stereo_edu.nn.disparity.disparity_loss`).
 * **Optimiser.** RMSProp with lr 1e-4 as in the paper, or Adam; a constant rate or a cosine decay.
@@ -52,7 +55,8 @@ from .nn.model import ModelConfig, StereoNet, load_checkpoint, save_checkpoint
 from .ref.model import AGGREGATIONS
 from .ref.windows import WINDOWS
 
-__all__ = ["TrainConfig", "train", "predict", "validate", "validation_pairs", "batch_at",
+__all__ = ["TrainConfig", "train", "predict", "validate", "validation_pairs", "batch_at", "real_pairs",
+           "jitter_view",
            "CHECKPOINT", "MODEL", "BEST", "HISTORY"]
 
 #: The run folder's files: the last checkpoint (with the optimizer), the final model, the model of
@@ -111,12 +115,25 @@ class TrainConfig:
     val_size : (int, int)
     val_motorcycle : bool
         Also score the Motorcycle sample (full resolution, ``max_disp`` 64) at each validation.
-    real : str, optional
-        A dataset folder (anything :func:`stereo_edu.data.samples.iter_dataset` reads); when given,
-        a share ``real_fraction`` of each batch are random crops of its pairs.
+    real : str or tuple of str, optional
+        One or more dataset folders (anything :func:`stereo_edu.data.samples.iter_dataset` reads);
+        when given, a share ``real_fraction`` of each batch are random crops of their pairs: a
+        folder drawn uniformly, then a pair of it, so each folder weighs the same whatever its
+        size (list ``kitti2015 middlebury2014 eth3d`` to give each dataset a third).  Pixels
+        without ground truth (KITTI's sparse maps, Middlebury's unknowns) and ground truth outside
+        ``[0, max_disp)`` are left out of the loss, never clamped into the range.
     real_fraction : float
         In (0, 1]: batch item ``i`` is real where ``floor((i + 1) f) > floor(i f)``, so 0.5 makes
         every second item real and 1 all of them.
+    jitter : bool
+        Jitter the colours of each view of a real crop on its own (:func:`jitter_view`: gain,
+        per-channel gain, gamma, noise), as real cameras differ; no flip or shift, which would
+        break the left/right geometry.  The synthetic pairs have their own photometric changes.
+    init : str, optional
+        A checkpoint (``model.pt``, ``best.pt`` or a shipped file) to start from: its weights, a
+        fresh optimiser, schedule and step count.  The network fields above must equal the
+        checkpoint's (:meth:`fine_tune` fills them in), except ``max_disp`` and
+        ``soft_argmin_radius``, which do not shape the weights.
     device : str
         "cpu", "cuda", "cuda:1", ...
     """
@@ -147,8 +164,10 @@ class TrainConfig:
     val_pairs: int = 16
     val_size: tuple[int, int] = (128, 256)
     val_motorcycle: bool = True
-    real: str | None = None
+    real: tuple | None = None
     real_fraction: float = 0.5
+    jitter: bool = True
+    init: str | None = None
     device: str = "cpu"
 
     def __post_init__(self):
@@ -175,6 +194,18 @@ class TrainConfig:
         check_number("lr", self.lr, 0.0)
         check_number("background", self.background, 0.0, 0.95, lo_open=True)
         check_number("real_fraction", self.real_fraction, 0.0, 1.0, lo_open=True)
+        if self.real is not None:
+            real = (self.real,) if isinstance(self.real, str | os.PathLike) else self.real
+            if (not isinstance(real, tuple | list) or not real
+                    or not all(isinstance(f, str | os.PathLike) and str(f) for f in real)):
+                raise ValueError(f"real must be a folder or a non-empty list of folders, got {self.real!r}")
+            object.__setattr__(self, "real", tuple(str(f) for f in real))
+        if not isinstance(self.jitter, bool):
+            raise ValueError(f"jitter must be True or False, got {self.jitter!r}")
+        if self.init is not None:
+            if not isinstance(self.init, str | os.PathLike) or not str(self.init):
+                raise ValueError(f"init must be the path of a checkpoint, got {self.init!r}")
+            object.__setattr__(self, "init", str(self.init))
         object.__setattr__(self, "windows", self.model_config().windows)    # ModelConfig's own checks
                                                                             # (max_disp even, ...)
 
@@ -188,6 +219,7 @@ class TrainConfig:
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["crop"], d["val_size"], d["windows"] = list(self.crop), list(self.val_size), list(self.windows)
+        d["real"] = None if self.real is None else list(self.real)
         return d
 
     @classmethod
@@ -195,7 +227,41 @@ class TrainConfig:
         unknown = sorted(set(d) - {f.name for f in dataclasses.fields(cls)})
         if unknown:
             raise ValueError(f"unknown TrainConfig fields: {', '.join(unknown)}")
-        return cls(**{k: tuple(v) if k in ("crop", "val_size", "windows") else v for k, v in d.items()})
+        d = {**_LEGACY, **d}                         # a run stored before a field existed keeps its data
+        return cls(**{k: tuple(v) if k in ("crop", "val_size", "windows") or (k == "real" and v is not None)
+                      else v for k, v in d.items()})
+
+    @classmethod
+    def fine_tune(cls, init, **fields) -> TrainConfig:
+        """A run that starts from the checkpoint ``init``, its network settings taken from there.
+
+        ``fields`` are any other TrainConfig fields (steps, lr, real, ...).  A network field
+        given with a value that differs from the checkpoint's raises a ValueError naming both;
+        ``max_disp`` and ``soft_argmin_radius`` may differ (they do not shape the weights).
+        """
+        from .nn.model import _read
+
+        stored = ModelConfig.from_dict(_read(Path(init), "cpu")["config"]).to_dict()
+        clash = [f"{k} = {fields[k]!r} (asked) vs {stored[k]!r} (checkpoint)" for k in _ARCH_FIELDS
+                 if k in fields and _as_stored(k, fields[k]) != stored[k]]
+        if clash:
+            raise ValueError(f"init {init}: a fine-tuning run keeps the checkpoint's network; "
+                             + "; ".join(clash))
+        own = {f.name for f in dataclasses.fields(cls)}
+        net = {k: tuple(v) if k == "windows" else v for k, v in stored.items()
+               if k in own and (k in _ARCH_FIELDS or k not in fields)}
+        return cls(**{**fields, **net, "init": str(init)})
+
+
+#: Values of fields added after runs were stored without them: resuming such a run keeps its data.
+_LEGACY = {"jitter": False, "init": None}
+#: The ModelConfig fields that shape the weights: a fine-tuning run takes them from its checkpoint.
+_ARCH_FIELDS = ("features", "proposals", "aggregation", "guidance_width", "cost", "census_radius",
+                "fusion", "proposal_stream", "windows")
+
+
+def _as_stored(key: str, value):
+    return list(value) if key == "windows" and isinstance(value, tuple | list) else value
 
 
 # ------------------------------------------------------------------------------------------- data
@@ -209,8 +275,23 @@ def _to_tensor(images) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(np.stack(images))).permute(0, 3, 1, 2).float() / 255.0
 
 
-def _real_crop(samples, cfg: TrainConfig, key) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def jitter_view(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One view's colours changed as another camera (or exposure) would: a (H, W, 3) uint8 image.
+
+    ``out = 255 * clip(gain * channel_gain * (image / 255) ** gamma + noise)``: gain in [0.8, 1.2],
+    a gain per channel in [0.95, 1.05], gamma in [0.8, 1.25], Gaussian noise of a standard deviation
+    up to 0.02.  Pixel positions are untouched, so the disparity stays exact.
+    """
+    gain = rng.uniform(0.8, 1.2) * rng.uniform(0.95, 1.05, 3)
+    gamma = np.exp(rng.uniform(np.log(0.8), np.log(1.25)))
+    noise = rng.normal(0.0, rng.uniform(0.0, 0.02), image.shape)
+    out = gain * (image / 255.0) ** gamma + noise
+    return np.clip(np.round(out * 255.0), 0, 255).astype(np.uint8)
+
+
+def _real_crop(groups, cfg: TrainConfig, key) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(_seed(cfg.seed, _REAL_TAG, *key))
+    samples = groups[rng.integers(len(groups))] if len(groups) > 1 else groups[0]
     s = samples[rng.integers(len(samples))]
     H, W = s.disp_gt.shape
     h, w = cfg.crop
@@ -218,14 +299,21 @@ def _real_crop(samples, cfg: TrainConfig, key) -> tuple[np.ndarray, np.ndarray, 
         raise ValueError(f"real pair {s.name} ({H}x{W}) is smaller than the crop {h}x{w}")
     y, x = rng.integers(H - h + 1), rng.integers(W - w + 1)
     disp = np.where(s.valid, s.disp_gt, np.nan)[y:y + h, x:x + w]
-    to8 = lambda im: im if im.dtype == np.uint8 else np.clip(np.round(im * 255), 0, 255).astype(np.uint8)  # noqa: E731
-    return to8(s.left[y:y + h, x:x + w]), to8(s.right[y:y + h, x:x + w]), disp
+
+    def view(im):
+        im = im[y:y + h, x:x + w]
+        im = im if im.dtype == np.uint8 else np.clip(np.round(im * 255), 0, 255).astype(np.uint8)
+        im = np.repeat(im[..., None], 3, axis=2) if im.ndim == 2 else im
+        return jitter_view(im, rng) if cfg.jitter else im
+
+    return view(s.left), view(s.right), disp
 
 
 def batch_at(cfg: TrainConfig, step: int, rank: int = 0, real_samples=()) -> tuple[torch.Tensor, ...]:
     """The batch of ``step`` on process ``rank``: left, right ``(B, 3, H, W)``, disparity ``(B, H, W)``.
 
-    A pure function of its arguments (and the real pairs), so a resumed run sees the same data.
+    ``real_samples`` holds one list of pairs per folder of ``cfg.real`` (:func:`real_pairs`).  A
+    pure function of its arguments (and the real pairs), so a resumed run sees the same data.
     Pixels without ground truth hold NaN (the loss leaves them out).
     """
     from .data.synthetic import make_pair
@@ -243,6 +331,19 @@ def batch_at(cfg: TrainConfig, step: int, rank: int = 0, real_samples=()) -> tup
         rights.append(right)
         disps.append(disp.astype(np.float32))
     return _to_tensor(lefts), _to_tensor(rights), torch.from_numpy(np.stack(disps))
+
+
+def real_pairs(cfg: TrainConfig) -> list[list]:
+    """The pairs with ground truth of each folder of ``cfg.real``, one list per folder, in order."""
+    from .data.samples import iter_dataset
+
+    groups = []
+    for folder in cfg.real or ():
+        pairs = [s for s in iter_dataset(folder) if s.disp_gt is not None]
+        if not pairs:
+            raise ValueError(f"real {folder}: no pairs with ground truth there")
+        groups.append(pairs)
+    return groups
 
 
 def validation_pairs(cfg: TrainConfig) -> list:
@@ -363,6 +464,25 @@ def _check_out(out: Path, resume: bool) -> None:
         raise FileNotFoundError(f"out {out}: no {CHECKPOINT} to resume from")
 
 
+def _init_from(model: StereoNet, cfg: TrainConfig) -> dict:
+    """Load the weights of ``cfg.init`` into ``model``; the lineage to store: the parent's file name,
+    SHA-256, recipe (its stored TrainConfig, if any), step and own lineage."""
+    import hashlib
+
+    parent, ckpt = load_checkpoint(cfg.init)
+    have, want = parent.config.to_dict(), cfg.model_config().to_dict()
+    clash = [f"{k} = {want[k]!r} (run) vs {have[k]!r} (checkpoint)"
+             for k in _ARCH_FIELDS if want[k] != have[k]]
+    if clash:
+        raise ValueError(f"init {cfg.init}: the run's network differs from the checkpoint's: "
+                         + "; ".join(clash) + " (TrainConfig.fine_tune takes them from the checkpoint)")
+    model.load_state_dict({k: v.float() for k, v in parent.state_dict().items()})
+    digest = hashlib.sha256(Path(cfg.init).read_bytes()).hexdigest()
+    extra = ckpt.get("extra", {})
+    return {"file": Path(cfg.init).name, "sha256": digest, "train": extra.get("train"),
+            "step": extra.get("step"), "init": extra.get("init")}
+
+
 def _rng_state(device: torch.device) -> dict:
     state = {"torch": torch.get_rng_state()}
     if device.type == "cuda":
@@ -400,7 +520,7 @@ def train(cfg: TrainConfig | None, out, *, resume: bool = False, progress: bool 
     out = Path(out)
     rank, world = _distributed()
     _check_out(out, resume)
-    step, seconds, history, losses, skipped, ckpt = 0, 0.0, [], [], 0, None
+    step, seconds, history, losses, skipped, ckpt, lineage = 0, 0.0, [], [], 0, None, None
     if resume:
         model, ckpt = load_checkpoint(out / CHECKPOINT)
         extra = ckpt.get("extra", {})
@@ -417,10 +537,13 @@ def train(cfg: TrainConfig | None, out, *, resume: bool = False, progress: bool 
         cfg = stored if cfg is None else dataclasses.replace(stored, device=cfg.device)
         step, seconds, skipped = int(extra["step"]), float(extra["seconds"]), int(extra["skipped"])
         history, losses = json.loads(extra["history"]), json.loads(extra["losses"])
+        lineage = extra.get("init")
         torch.set_rng_state(extra["rng"]["torch"])
     else:
         torch.manual_seed(cfg.seed)
         model = StereoNet(cfg.model_config())
+        if cfg.init is not None:
+            lineage = _init_from(model, cfg)
     device = torch.device(cfg.device)
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"device {cfg.device!r}: torch sees no CUDA device here")
@@ -436,13 +559,7 @@ def train(cfg: TrainConfig | None, out, *, resume: bool = False, progress: bool 
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=ids)
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
-    real = ()
-    if cfg.real is not None:
-        from .data.samples import iter_dataset
-
-        real = [s for s in iter_dataset(cfg.real) if s.disp_gt is not None]
-        if not real:
-            raise ValueError(f"real {cfg.real}: no pairs with ground truth there")
+    real = real_pairs(cfg)
     val = validation_pairs(cfg) if rank == 0 else []
     moto = None
     if rank == 0 and cfg.val_motorcycle:
@@ -453,6 +570,8 @@ def train(cfg: TrainConfig | None, out, *, resume: bool = False, progress: bool 
     def checkpoint(path: Path, with_optimizer: bool) -> None:
         extra = {"step": step, "seconds": seconds, "train": cfg.to_dict(), "world_size": world,
                  "history": json.dumps(history), "losses": json.dumps(losses), "skipped": skipped}
+        if lineage is not None:
+            extra["init"] = lineage
         if with_optimizer:
             extra["rng"] = _rng_state(device)
         save_checkpoint(path, model, optimizer=optimizer if with_optimizer else None, extra=extra)

@@ -27,6 +27,7 @@ from stereo_edu.train import (
     TrainConfig,
     batch_at,
     predict,
+    real_pairs,
     train,
     validation_pairs,
 )
@@ -112,8 +113,9 @@ def _fake_scene(folder: Path, rng, shift: int = 3) -> None:
 
 def test_real_pairs_fill_every_second_item(tmp_path, rng):
     _fake_scene(tmp_path / "data" / "scene", rng)
-    cfg = dataclasses.replace(TINY, real=str(tmp_path / "data"))
-    left, right, disp = batch_at(cfg, 0, real_samples=list(iter_dataset(tmp_path / "data")))
+    cfg = dataclasses.replace(TINY, real=str(tmp_path / "data"), jitter=False)
+    assert cfg.real == (str(tmp_path / "data"),)
+    left, right, disp = batch_at(cfg, 0, real_samples=[list(iter_dataset(tmp_path / "data"))])
     real = disp[1]
     assert torch.all(torch.isnan(real) | (real == 3.0)) and torch.any(real == 3.0)
     assert torch.equal(left[1, :, :, 3:], right[1, :, :, :-3])               # the real pair, cropped
@@ -126,7 +128,7 @@ def test_real_pairs_fill_every_second_item(tmp_path, rng):
 def test_real_fraction_chooses_the_real_items(tmp_path, rng, fraction, real_items):
     _fake_scene(tmp_path / "data" / "scene", rng)
     cfg = dataclasses.replace(TINY, batch=4, real=str(tmp_path / "data"), real_fraction=fraction)
-    _, _, disp = batch_at(cfg, 0, real_samples=list(iter_dataset(tmp_path / "data")))
+    _, _, disp = batch_at(cfg, 0, real_samples=[list(iter_dataset(tmp_path / "data"))])
     got = [i for i in range(4) if torch.all(torch.isnan(disp[i]) | (disp[i] == 3.0))]
     assert got == real_items
 
@@ -137,10 +139,133 @@ def test_bad_real_fraction(fraction):
         dataclasses.replace(TINY, real_fraction=fraction)
 
 
+def test_each_real_folder_weighs_the_same(tmp_path, rng):
+    """Two folders, one pair of shift 3 and two of shift 5: a folder is drawn first, then a pair."""
+    _fake_scene(tmp_path / "a" / "s", rng, shift=3)
+    for name in ("s", "t"):
+        _fake_scene(tmp_path / "b" / name, rng, shift=5)
+    cfg = dataclasses.replace(TINY, batch=1, real=(str(tmp_path / "a"), str(tmp_path / "b")),
+                              real_fraction=1.0)
+    groups = real_pairs(cfg)
+    assert [len(g) for g in groups] == [1, 2]
+    shifts = [float(np.nanmax(batch_at(cfg, step, real_samples=groups)[2].numpy())) for step in range(60)]
+    assert set(shifts) == {3.0, 5.0} and 20 < shifts.count(3.0) < 40          # about half, not a third
+    assert batch_at(cfg, 7, real_samples=groups)[0].equal(batch_at(cfg, 7, real_samples=groups)[0])
+
+
+def test_jitter_changes_each_view_on_its_own_and_keeps_the_geometry(tmp_path, rng):
+    _fake_scene(tmp_path / "data" / "scene", rng)
+    cfg = dataclasses.replace(TINY, real=str(tmp_path / "data"), real_fraction=1.0)
+    groups = real_pairs(cfg)
+    left, right, disp = batch_at(cfg, 0, real_samples=groups)
+    plain_left, plain_right, plain_disp = batch_at(dataclasses.replace(cfg, jitter=False), 0,
+                                                   real_samples=groups)
+    assert torch.equal(torch.nan_to_num(disp, nan=-1), torch.nan_to_num(plain_disp, nan=-1))
+    assert torch.equal(plain_left[0, :, :, 3:], plain_right[0, :, :, :-3])
+    assert not torch.equal(left, plain_left) and not torch.equal(right, plain_right)
+    # the two views are jittered differently, but still match where the pair does
+    assert not torch.allclose(left[0, :, :, 3:], right[0, :, :, :-3], atol=2 / 255)
+    corr = np.corrcoef(left[0, :, :, 3:].flatten().numpy(), right[0, :, :, :-3].flatten().numpy())[0, 1]
+    assert corr > 0.9
+
+
+def test_jitter_view_bounds():
+    from stereo_edu.train import jitter_view
+
+    image = np.full((4, 5, 3), 128, np.uint8)
+    out = [jitter_view(image, np.random.default_rng(k)) for k in range(50)]
+    assert all(o.dtype == np.uint8 and o.shape == image.shape for o in out)
+    means = [o.mean() for o in out]
+    assert 60 < min(means) < 128 < max(means) < 200                       # gain and gamma both ways
+    assert np.array_equal(jitter_view(image, np.random.default_rng(3)), out[3])
+
+
+@pytest.mark.parametrize("real", [(), "", [""], 3, ["a", 4]])
+def test_bad_real_folders(real):
+    with pytest.raises(ValueError, match="real must be a folder or a non-empty list of folders"):
+        dataclasses.replace(TINY, real=real)
+
+
+def test_old_configs_keep_their_data():
+    """A run stored before jitter existed resumes without it (its batches stay what they were)."""
+    stored = {k: v for k, v in TINY.to_dict().items() if k not in ("jitter", "init")}
+    assert TrainConfig.from_dict(stored).jitter is False
+    assert TrainConfig.from_dict(TINY.to_dict()).jitter is True
+
+
 def test_real_folder_without_pairs_is_refused(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises((ValueError, FileNotFoundError), match="empty"):
         train(dataclasses.replace(TINY, real=str(tmp_path / "empty")), tmp_path / "run", progress=False)
+
+
+# -------------------------------------------------------------------------------------- fine-tuning
+
+def test_fine_tune_takes_the_network_from_the_checkpoint(tiny_run, tmp_path):
+    parent = tiny_run[0] / MODEL
+    cfg = TrainConfig.fine_tune(parent, steps=2, lr=5e-4, max_disp=16, crop=(32, 64), val_every=0,
+                                val_pairs=1, val_size=(32, 64), val_motorcycle=False)
+    assert (cfg.features, cfg.proposals, cfg.guidance_width, cfg.fusion) == (2, 2, 2, "max")
+    assert cfg.max_disp == 16 and cfg.lr == 5e-4 and cfg.init == str(parent)
+    with pytest.raises(ValueError, match=r"keeps the checkpoint's network; features = 4 \(asked\) vs 2 "
+                                         r"\(checkpoint\); fusion = 'sum' \(asked\) vs 'max'"):
+        TrainConfig.fine_tune(parent, features=4, fusion="sum")
+    assert TrainConfig.fine_tune(parent, features=2).features == 2                 # the same: fine
+    with pytest.raises(FileNotFoundError, match="absent.pt"):
+        TrainConfig.fine_tune(tmp_path / "absent.pt")
+
+
+def test_a_fine_tuning_run_starts_from_the_weights_and_records_its_lineage(tiny_run, tmp_path):
+    import hashlib
+
+    from stereo_edu.nn.model import save_checkpoint
+
+    parent_model, parent_ckpt = load_checkpoint(tiny_run[0] / MODEL)
+    with torch.no_grad():                                   # a parent far from any fresh network
+        for p in parent_model.parameters():
+            p.add_(0.2 * torch.randn_like(p))
+    parent = save_checkpoint(tmp_path / "parent.pt", parent_model, extra=parent_ckpt["extra"])
+    cfg = TrainConfig.fine_tune(parent, steps=2, checkpoint_every=1, val_every=0, val_pairs=1,
+                                val_size=(32, 64), val_motorcycle=False, crop=(32, 64), batch=2)
+    train(cfg, tmp_path / "ft2", progress=False)
+    ckpt = torch.load(tmp_path / "ft2" / MODEL, weights_only=True)
+    lineage = ckpt["extra"]["init"]
+    assert lineage["file"] == "parent.pt" and lineage["step"] == 4
+    assert lineage["sha256"] == hashlib.sha256(parent.read_bytes()).hexdigest()
+    assert lineage["train"] == parent_ckpt["extra"]["train"] and lineage["init"] is None
+    assert ckpt["extra"]["step"] == 2                                        # a fresh step count
+    # the run starts from the parent's weights: one Adam step of lr 1e-7 moves each by about 1e-7
+    one = dataclasses.replace(cfg, steps=1, optimizer="adam", lr=1e-7)
+    train(one, tmp_path / "ft3", progress=False)
+    after = load_checkpoint(tmp_path / "ft3" / MODEL)[0].state_dict()
+    for name, p in parent_model.named_parameters():
+        assert float((after[name] - p).abs().max()) < 1e-6, name
+    # resuming a fine-tuning run keeps the lineage
+    train(dataclasses.replace(cfg, steps=3), tmp_path / "ft4", progress=False, stop_after=1)
+    train(None, tmp_path / "ft4", resume=True, progress=False)
+    assert torch.load(tmp_path / "ft4" / MODEL, weights_only=True)["extra"]["init"] == lineage
+
+
+def test_init_with_another_network_is_refused(tiny_run, tmp_path):
+    cfg = dataclasses.replace(TINY, features=3, init=str(tiny_run[0] / MODEL))
+    with pytest.raises(ValueError, match=r"the run's network differs from the checkpoint's: features = 3 "
+                                         r"\(run\) vs 2 \(checkpoint\).*TrainConfig.fine_tune"):
+        train(cfg, tmp_path / "x", progress=False)
+
+
+def test_cli_fine_tunes_from_a_checkpoint(tiny_run, tmp_path, capsys):
+    parent = str(tiny_run[0] / MODEL)
+    flags = ["--steps", "2", "--crop", "32x64", "--val-every", "0", "--val-pairs", "1",
+             "--no-val-motorcycle", "--quiet"]
+    assert main(["train", "--out", str(tmp_path / "ft"), "--init", parent, *flags]) == 0
+    assert "step 2" in capsys.readouterr().out
+    assert main(["train", "--out", str(tmp_path / "x"), "--init", parent, "--features", "4", *flags]) == 2
+    err = capsys.readouterr().err
+    assert "features = 4 (asked) vs 2 (checkpoint)" in err and len(err.strip().splitlines()) == 1
+    assert main(["train", "--out", str(tmp_path / "ft"), "--resume", "--init", parent]) == 2
+    assert "leave out --init" in capsys.readouterr().err
+    assert main(["train", "--out", str(tmp_path / "y"), "--init", str(tmp_path / "nothing.pt"), *flags]) == 2
+    assert "nothing.pt" in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------------------- training
