@@ -7,7 +7,7 @@
 63.6
 """
 
-from . import learned, viz  # noqa: F401  (learned registers the network's methods)
+from . import learned, peers, viz  # noqa: F401  (learned and peers register their methods)
 from .data.samples import StereoSample, load_sample
 from .metrics import evaluate
 from .pipeline import aggregate, cost_volume, match

@@ -110,10 +110,15 @@ def _match_options(args) -> dict:
                 speckles=args.speckles, fill=args.fill, **fuse, **params)
 
 
+#: The cost each matcher computes for itself (the others: "learned").
+_MATCHER_COSTS = {"census+two-stream": "census", "best-classical": BEST_CLASSICAL["cost"],
+                  "opencv-sgbm": "opencv"}
+
+
 def _cost_name(args) -> str:
-    if args.method == "census+two-stream":
-        return "census"
-    return "learned" if get_matcher(args.method) else (args.cost or "ad")
+    if get_matcher(args.method):
+        return _MATCHER_COSTS.get(args.method, "learned")
+    return args.cost or "ad"
 
 
 _EVAL_KEYS = ("bad0.5", "bad1", "bad2", "bad4", "epe", "rms", "d1", "density")
@@ -312,7 +317,9 @@ def cmd_list(args) -> int:
 
 
 def _add_match_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--method", default="box", help="aggregation method (stereo-edu list); default box")
+    p.add_argument("--method", default="box",
+                   help="an aggregation method, a learned network (two-stream, census+two-stream) or a "
+                        "baseline (opencv-sgbm, best-classical); stereo-edu list names them; default box")
     p.add_argument("--cost", help="matching cost of a classical method (stereo-edu list); default ad")
     p.add_argument("--checkpoint", help="trained network for --method two-stream or census+two-stream "
                                         "(default: the shipped one in data/checkpoints)")

@@ -1,9 +1,15 @@
-"""Peers to measure against: OpenCV's matchers, run on the same pair."""
+"""Peers to measure against: OpenCV's matchers, run on the same pair.
+
+:func:`opencv_sgbm` is also the method ``"opencv-sgbm"`` of the registry, so that
+``se.match(..., method="opencv-sgbm", fill=True)`` and ``stereo-edu eval FOLDER --method
+opencv-sgbm --fill`` put it beside any other method with the same refinements.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
+from . import registry
 from ._checks import check_max_disp, check_pair
 
 __all__ = ["opencv_sgbm"]
@@ -13,6 +19,7 @@ def _uint8(image: np.ndarray) -> np.ndarray:
     return (image * 255).round().astype(np.uint8)
 
 
+@registry.register_matcher("opencv-sgbm")
 def opencv_sgbm(left, right, max_disp: int, *, block_size: int = 5, uniqueness: int = 10,
                 speckle_window: int = 100, speckle_range: int = 2) -> np.ndarray:
     """OpenCV's semi-global block matching (3-way), the reference row of the demo.

@@ -46,6 +46,17 @@ BEST_CLASSICAL = {
 }
 
 
+@registry.register_matcher("best-classical")
+def best_classical(left, right, max_disp: int) -> np.ndarray:
+    """The :data:`BEST_CLASSICAL` preset as one method: ``se.match(..., method="best-classical")``.
+
+    AD-Census, SGM with a P2 that adapts to the image gradient, the left-right check, speckle
+    removal and hole filling: dense.  ``stereo-edu eval FOLDER --method best-classical`` scores it.
+    """
+    return match(left, right, max_disp, cost=BEST_CLASSICAL["cost"], method=BEST_CLASSICAL["method"],
+                 **BEST_CLASSICAL["params"])
+
+
 def cost_volume(left, right, max_disp: int, *, cost: str = "ad", **params) -> np.ndarray:
     """Matching cost of a rectified pair, by cost name.
 
@@ -124,7 +135,9 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
         Number of disparity hypotheses ``0 .. max_disp - 1``.
     method : str
         A name from :func:`stereo_edu.methods`: an aggregation (``"wta"`` aggregates
-        nothing) or a learned matcher (``"two-stream"``, with ``checkpoint=FILE``).
+        nothing), a learned matcher (``"two-stream"``, with ``checkpoint=FILE``), or a
+        baseline that makes its own disparity (``"opencv-sgbm"``, ``"best-classical"``:
+        :data:`BEST_CLASSICAL`).
     cost : str, optional
         Cost name from :func:`stereo_edu.costs` for the classical methods; ``"ad"`` by
         default.  Learned methods compute their own and take none.
@@ -180,7 +193,7 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
             raise ValueError(f"method {method!r} computes its own cost volume, so {', '.join(given)} "
                              "does not apply (speckles and fill do)")
         registry.check_params(matcher, "method", method, params, skip=3)
-        disp = matcher(left, right, max_disp, **params)
+        disp = matcher(*raw, max_disp, **params)    # as given: best-classical's fused pass wants uint8
     elif fuse and _fusable(raw, cost, method, subpixel, cost_params or {}, params):
         disp, disp_right = fused.ad_census_sgm(*raw, max_disp, **(cost_params or {}), **params)
         if lr_check:

@@ -145,6 +145,35 @@ def test_eval_over_a_folder(tmp_path, capsys):
     assert lines[-1].startswith("wta,ad,mean,")
 
 
+@pytest.mark.parametrize("method, cost", [("opencv-sgbm", "opencv"), ("best-classical", "ad-census")])
+def test_eval_puts_the_baselines_beside_any_method(method, cost, capsys):
+    """--method opencv-sgbm [--fill] and --method best-classical score what the library's calls give."""
+    from stereo_edu.peers import opencv_sgbm
+    from stereo_edu.pipeline import BEST_CLASSICAL
+
+    s = se.load_sample("motorcycle")
+    small = [im[::4, ::4].copy() for im in (s.left, s.right)]
+    if method == "opencv-sgbm":
+        want = se.match(*small, 16, method=method, fill=True)
+        raw = opencv_sgbm(*small, 16)
+        assert np.isnan(raw).any() and not np.isnan(want).any()            # --fill fills SGBM's holes
+        np.testing.assert_array_equal(want[~np.isnan(raw)], raw[~np.isnan(raw)])
+    else:
+        want = se.match(*small, 16, method=method)
+        preset = se.match(*small, 16, cost=BEST_CLASSICAL["cost"], method=BEST_CLASSICAL["method"],
+                          **BEST_CLASSICAL["params"])
+        np.testing.assert_array_equal(want, preset)
+    assert main(["eval", "motorcycle", "--method", method, *(["--fill"] if method == "opencv-sgbm" else []),
+                 "--csv"]) == 0
+    rows = capsys.readouterr().out.strip().splitlines()
+    assert rows[1].startswith(f"{method},{cost},motorcycle,64,")
+    full = se.match(s.left, s.right, 64, method=method, **({"fill": True} if method == "opencv-sgbm" else {}))
+    bad2 = dict(zip(rows[0].split(","), rows[1].split(","), strict=True))["bad2"]
+    assert float(bad2) == pytest.approx(se.evaluate(full, s.disp_gt, valid=s.valid)["bad2"])
+    with pytest.raises(ValueError, match=f"method '{method}' computes its own cost volume, so cost"):
+        se.match(*small, 16, method=method, cost="census")
+
+
 def test_eval_real_dataset_folders(shared_samples, capsys):
     assert main(["eval", str(shared_samples / "MiddEval3/trainingQ"), "--method", "box", "--json"]) == 0
     got = json.loads(capsys.readouterr().out)
