@@ -21,11 +21,18 @@ from . import registry
 from ._checks import check_max_disp, check_pair
 
 __all__ = ["CENSUS_CHECKPOINT", "CENSUS_PAPER_CHECKPOINT", "DEFAULT_CHECKPOINT", "MAX_CHECKPOINT",
-           "NONE_CHECKPOINT",
+           "NONE_CHECKPOINT", "SYNTHETIC_CHECKPOINT",
            "census_two_stream", "two_stream", "with_max_disp"]
 
-#: Where the shipped checkpoint lives (``data/checkpoints/`` of the repository), once one is shipped.
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "two_stream.pt"
+#: The default of ``"two-stream"`` (``data/checkpoints/`` of the repository): the synthetic network
+#: below fine-tuned on real pairs as well (``../shared/real-train``, never the evaluation samples),
+#: read by soft-argmin around the best disparity (``soft_argmin_radius=3``).
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "two_stream_real.pt"
+
+#: The whole network trained on synthetic pairs only (F = 8, G = 4, sum fusion): the parent of
+#: :data:`DEFAULT_CHECKPOINT`, and the one the book's comparisons of fusions and ablations use
+#: (:data:`MAX_CHECKPOINT` and :data:`NONE_CHECKPOINT` share its recipe).
+SYNTHETIC_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("two_stream.pt")
 
 #: The default checkpoint of ``"census+two-stream"`` (a config with ``cost="census"``): the guidance
 #: stream choosing among classical windows of the census cost (``proposal_stream="windows"``).
@@ -35,11 +42,11 @@ CENSUS_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("census_windows.pt")
 #: ``"census+two-stream"`` until the windows replaced it; ``checkpoint=CENSUS_PAPER_CHECKPOINT`` runs it.
 CENSUS_PAPER_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("census_two_stream.pt")
 
-#: The same network and recipe as the default with the paper's max fusion (Eq. 6 as written):
+#: The same network and recipe as the synthetic one with the paper's max fusion (Eq. 6 as written):
 #: chapter 05 reads it, ``method="two-stream", checkpoint=MAX_CHECKPOINT`` runs it.
 MAX_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("two_stream_max.pt")
 
-#: The same network and recipe trained with ``aggregation="none"``: the baseline the streams must beat.
+#: The synthetic recipe trained with ``aggregation="none"``: the baseline the streams must beat.
 NONE_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("none.pt")
 
 
@@ -119,7 +126,8 @@ def two_stream(left, right, max_disp: int, *, checkpoint=None, device: str = "cp
     Returns
     -------
     disp : (H, W) float32 ndarray
-        Soft-argmin disparity (Eq. 3 of the paper), dense.
+        Dense; soft-argmin (Eq. (6) of the paper) over all D, or around the arg-min where the
+        checkpoint's ``soft_argmin_radius`` says so (the default checkpoint: 3).
     """
     return _run("two-stream", left, right, max_disp, checkpoint, DEFAULT_CHECKPOINT, device)
 

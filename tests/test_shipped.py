@@ -15,14 +15,15 @@ from stereo_edu.learned import (
     DEFAULT_CHECKPOINT,
     MAX_CHECKPOINT,
     NONE_CHECKPOINT,
+    SYNTHETIC_CHECKPOINT,
 )
 from stereo_edu.nn.model import load_checkpoint
 from stereo_edu.train import TrainConfig
 
-SHIPPED = {"two-stream": DEFAULT_CHECKPOINT, "census": CENSUS_CHECKPOINT,
+SHIPPED = {"two-stream": DEFAULT_CHECKPOINT, "synthetic": SYNTHETIC_CHECKPOINT, "census": CENSUS_CHECKPOINT,
            "census-paper": CENSUS_PAPER_CHECKPOINT, "max": MAX_CHECKPOINT, "none": NONE_CHECKPOINT}
 #: The checkpoints trained on synthetic pairs only; the others also on ../shared/real-train.
-SYNTHETIC_ONLY = {"two-stream", "census-paper", "max", "none"}
+SYNTHETIC_ONLY = {"synthetic", "census-paper", "max", "none"}
 pytestmark = pytest.mark.skipif(not all(p.is_file() for p in SHIPPED.values()),
                                 reason="no shipped checkpoints in this checkout")
 
@@ -56,7 +57,8 @@ def test_shipped_checkpoints_are_small_model_files_read_with_weights_only(name, 
     if name in SYNTHETIC_ONLY:
         assert train["real"] is None                                                 # synthetic data only
     else:                                 # the training pool, never the evaluation samples
-        assert train["real"].rstrip("/").endswith("real-train") and "stereo-samples" not in train["real"]
+        folders = [train["real"]] if isinstance(train["real"], str) else train["real"]
+        assert all("/real-train" in f and "stereo-samples" not in f for f in folders), folders
     step, history = ckpt["extra"]["step"], json.loads(ckpt["extra"]["history"])
     assert history[-1]["step"] == step <= train["steps"]       # a finished run, or its best.pt
     assert all(torch.isfinite(p).all() for p in model.parameters())
@@ -70,25 +72,48 @@ def test_two_stream_beats_box_aggregation_on_motorcycle(moto, box_bad2):
 
 
 def test_two_stream_beats_the_same_network_trained_without_aggregation(moto):
-    """The training issue's condition, on Motorcycle (never trained on): both through se.match."""
-    assert _bad2(moto, method="two-stream") < _bad2(moto, method="two-stream", checkpoint=NONE_CHECKPOINT)
+    """The training issue's condition, on Motorcycle (never trained on): both through se.match, both
+    trained on synthetic pairs only by one recipe."""
+    assert (_bad2(moto, method="two-stream", checkpoint=SYNTHETIC_CHECKPOINT)
+            < _bad2(moto, method="two-stream", checkpoint=NONE_CHECKPOINT))
 
 
-def test_the_default_is_the_sum_runs_best_validation():
-    """two_stream.pt is best.pt of its run: the step of the lowest held-out synthetic EPE, no Motorcycle."""
-    _, ckpt = load_checkpoint(DEFAULT_CHECKPOINT)
+@pytest.mark.parametrize("path", [SYNTHETIC_CHECKPOINT, DEFAULT_CHECKPOINT], ids=["synthetic", "real"])
+def test_the_two_stream_files_are_their_runs_best_validation(path):
+    """best.pt of each run: the step of the lowest held-out synthetic EPE, chosen without Motorcycle."""
+    _, ckpt = load_checkpoint(path)
     history = json.loads(ckpt["extra"]["history"])
     epes = [row["val_epe"] for row in history]
     assert history[int(np.argmin(epes))]["step"] == ckpt["extra"]["step"] == history[-1]["step"]
 
 
+def test_the_default_is_the_synthetic_network_fine_tuned():
+    """Its lineage names the synthetic file by its SHA-256; the network is the same, read at radius 3."""
+    import dataclasses
+    import hashlib
+
+    model, ckpt = load_checkpoint(DEFAULT_CHECKPOINT)
+    parent, _ = load_checkpoint(SYNTHETIC_CHECKPOINT)
+    lineage = ckpt["extra"]["init"]
+    assert lineage["file"] == SYNTHETIC_CHECKPOINT.name
+    assert lineage["sha256"] == hashlib.sha256(SYNTHETIC_CHECKPOINT.read_bytes()).hexdigest()
+    assert dataclasses.replace(model.config, soft_argmin_radius=0) == parent.config
+    assert model.config.soft_argmin_radius == 3
+
+
+def test_fine_tuning_beats_the_synthetic_network_on_motorcycle(moto):
+    """Issue 14's condition on the one real pair in the project (never trained on)."""
+    synthetic = _bad2(moto, method="two-stream", checkpoint=SYNTHETIC_CHECKPOINT)
+    assert _bad2(moto, method="two-stream") < synthetic - 1
+
+
 def test_the_three_networks_share_one_recipe_but_the_aggregation():
     trains = {name: TrainConfig.from_dict(load_checkpoint(SHIPPED[name])[1]["extra"]["train"]).to_dict()
-              for name in ("two-stream", "max", "none")}            # older runs stored no fusion: "max"
+              for name in ("synthetic", "max", "none")}             # older runs stored no fusion: "max"
     configs = {name: load_checkpoint(SHIPPED[name])[0].config for name in trains}
-    assert (configs["two-stream"].fusion, configs["max"].fusion) == ("sum", "max")
+    assert (configs["synthetic"].fusion, configs["max"].fusion) == ("sum", "max")
     assert configs["none"].aggregation == "none"
-    differ = {k for t in trains.values() for k, v in t.items() if v != trains["two-stream"][k]}
+    differ = {k for t in trains.values() for k, v in t.items() if v != trains["synthetic"][k]}
     assert differ == {"fusion", "aggregation"}
 
 
