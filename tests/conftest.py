@@ -1,13 +1,9 @@
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-#: Real pairs with ground truth, laid beside the project (never copied into it);
-#: STEREO_EDU_SAMPLES points elsewhere.
-SHARED_SAMPLES = Path(os.environ.get(
-    "STEREO_EDU_SAMPLES", Path(__file__).resolve().parents[2] / "shared" / "stereo-samples"))
+from stereo_edu.data.samples import BUNDLED
 
 
 @pytest.fixture
@@ -16,7 +12,8 @@ def rng():
 
 
 @pytest.fixture
-def shared_samples() -> Path:
-    if not SHARED_SAMPLES.is_dir():
-        pytest.skip(f"{SHARED_SAMPLES} is not here")
-    return SHARED_SAMPLES
+def bundled_samples() -> Path:
+    """The real pairs of data/samples/ (MiddEval3 Motorcycle Q, KITTI 2015 and 2012, Tsukuba),
+    in the datasets' own folder layouts; every clone has them."""
+    assert BUNDLED.is_dir(), f"{BUNDLED}: the bundled samples are missing from this checkout"
+    return BUNDLED

@@ -26,8 +26,8 @@ def test_fronto_parallel_plane_is_visible():
     assert not occlusion_mask(np.full((3, 10), 3.0))[:, 3:].any()
 
 
-def test_agrees_with_middeval3_mask(shared_samples):
-    scene = shared_samples / "MiddEval3/trainingQ/Motorcycle"
+def test_agrees_with_middeval3_mask(bundled_samples):
+    scene = bundled_samples / "MiddEval3/trainingQ/Motorcycle"
     disp = read_pfm(scene / "disp0GT.pfm")
     disp[np.isinf(disp)] = np.nan
     known = np.isfinite(disp)

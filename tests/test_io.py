@@ -186,8 +186,8 @@ def _independent_pfm(path):
     return np.flipud(data.reshape(H, W, C)).squeeze()
 
 
-def test_real_middeval3_pfm(shared_samples):
-    scene = shared_samples / "MiddEval3/trainingQ/Motorcycle"
+def test_real_middeval3_pfm(bundled_samples):
+    scene = bundled_samples / "MiddEval3/trainingQ/Motorcycle"
     disp = read_pfm(scene / "disp0GT.pfm")
     assert disp.shape == (497, 741)
     np.testing.assert_array_equal(disp, _independent_pfm(scene / "disp0GT.pfm"))
@@ -204,11 +204,11 @@ def test_real_middeval3_pfm(shared_samples):
     ("kitti2015/training/disp_occ_0/000046_10.png", (375, 1242)),
     ("kitti2012/training/disp_occ/000000_10.png", (370, 1226)),
 ])
-def test_real_kitti_png(shared_samples, rel, shape):
+def test_real_kitti_png(bundled_samples, rel, shape):
     import cv2
 
-    disp = read_kitti_disp(shared_samples / rel)
-    raw = cv2.imread(str(shared_samples / rel), cv2.IMREAD_UNCHANGED)   # an independent decoder
+    disp = read_kitti_disp(bundled_samples / rel)
+    raw = cv2.imread(str(bundled_samples / rel), cv2.IMREAD_UNCHANGED)   # an independent decoder
     assert disp.shape == shape == raw.shape and raw.dtype == np.uint16
     np.testing.assert_array_equal(np.isnan(disp), raw == 0)
     np.testing.assert_array_equal(disp[raw > 0], raw[raw > 0] / 256.0)
@@ -216,8 +216,8 @@ def test_real_kitti_png(shared_samples, rel, shape):
     assert 0 < np.nanmax(disp) < 256
 
 
-def test_real_middlebury2001_pgm(shared_samples):
-    disp = read_middlebury_disp(shared_samples / "middlebury2001/tsukuba/disp3.pgm", 16)
+def test_real_middlebury2001_pgm(bundled_samples):
+    disp = read_middlebury_disp(bundled_samples / "middlebury2001/tsukuba/disp3.pgm", 16)
     assert disp.shape == (288, 384)
     inner = disp[18:-18, 18:-18]                                # Tsukuba's GT leaves an 18 px frame
     assert np.isfinite(inner).all() and np.isnan(disp).sum() == disp.size - inner.size

@@ -168,8 +168,8 @@ def test_iter_dataset_does_not_swallow_a_broken_scene(tmp_path, rng):
         list(iter_dataset(tmp_path / "d"))
 
 
-def test_real_tsukuba(shared_samples):
-    folder = shared_samples / "middlebury2001" / "tsukuba"
+def test_real_tsukuba(bundled_samples):
+    folder = bundled_samples / "middlebury2001" / "tsukuba"
     if not folder.is_dir():
         pytest.skip(f"{folder} is not here")
     s = load_middlebury_classic(folder)
@@ -179,12 +179,12 @@ def test_real_tsukuba(shared_samples):
     gt = s.disp_gt[s.valid]
     assert ((gt >= 0) & (gt <= 15)).mean() > 0.99 and gt.min() == 5 and gt.max() == 14
     np.testing.assert_array_equal(gt, np.round(gt))                   # whole pixels (value / 16)
-    assert [t.name for t in iter_dataset(shared_samples / "middlebury2001")] == ["middlebury2001/tsukuba"]
+    assert [t.name for t in iter_dataset(bundled_samples / "middlebury2001")] == ["middlebury2001/tsukuba"]
 
 
-def test_real_samples_mixed(shared_samples):
-    if not (shared_samples / "middlebury2001" / "tsukuba").is_dir():
+def test_real_samples_mixed(bundled_samples):
+    if not (bundled_samples / "middlebury2001" / "tsukuba").is_dir():
         pytest.skip("no real Tsukuba")
-    names = [s.name for s in iter_dataset(shared_samples)]                # sorted by folder path
+    names = [s.name for s in iter_dataset(bundled_samples)]                # sorted by folder path
     expected = ["Motorcycle", "kitti2012/000000_10", "kitti2015/000046_10", "middlebury2001/tsukuba"]
     assert [n for n in names if n in expected] == expected

@@ -23,8 +23,48 @@ def test_motorcycle():
 
 
 def test_unknown_sample_lists_the_known_ones():
-    with pytest.raises(ValueError, match="unknown sample 'tsukuba'; known samples: motorcycle"):
+    with pytest.raises(ValueError, match="unknown sample 'tsukuba'; known samples: motorcycle, "
+                                         "middlebury2014-motorcycle-q, kitti2015-000046"):
         se.load_sample("tsukuba")
+
+
+@pytest.mark.parametrize("name, shape, max_disp, nonocc, calib", [
+    ("middlebury2014-motorcycle-q", (497, 741), 70, True, True),
+    ("kitti2015-000046", (375, 1242), 192, False, False),
+    ("kitti2012-000000", (370, 1226), 192, False, False),
+    ("middlebury2001-tsukuba", (288, 384), 16, False, False),
+])
+def test_bundled_samples(name, shape, max_disp, nonocc, calib):
+    assert name in se.samples()
+    s = se.load_sample(name)
+    assert s.name == name and s.disp_gt.shape == shape and s.left.shape == (*shape, 3)
+    assert s.max_disp == max_disp and (s.nonocc is not None) == nonocc and (s.calib is not None) == calib
+    np.testing.assert_array_equal(s.valid, np.isfinite(s.disp_gt))
+    assert np.nanmax(s.disp_gt) < max_disp and 0.1 < s.valid.mean() <= 1
+
+
+def test_bundled_files_are_the_datasets_bytes():
+    """data/samples/README.md lists each file's SHA-256; the files are the public copies, unchanged."""
+    import hashlib
+    import re
+
+    from stereo_edu.data.samples import BUNDLED
+
+    listed = dict(re.findall(r"`([0-9a-f]{64})`\s*\|\s*`([^`]+)`", (BUNDLED / "README.md").read_text()))
+    files = sorted(str(p.relative_to(BUNDLED)) for p in BUNDLED.rglob("*")
+                   if p.is_file() and p.name != "README.md")
+    assert sorted(listed.values()) == files
+    for digest, rel in listed.items():
+        assert hashlib.sha256((BUNDLED / rel).read_bytes()).hexdigest() == digest, rel
+
+
+def test_a_missing_bundle_is_named(monkeypatch, tmp_path):
+    from stereo_edu.data import samples
+
+    monkeypatch.setattr(samples, "BUNDLED", tmp_path)
+    assert samples.sample_names() == ["motorcycle"]
+    with pytest.raises(FileNotFoundError, match="sample 'kitti2015-000046' is bundled with the repository"):
+        se.load_sample("kitti2015-000046")
 
 
 def _write_scene(folder, rng, H=6, W=9):
@@ -80,13 +120,13 @@ def test_kitti_frame_not_a_kitti_folder(tmp_path):
         load_kitti_frame(tmp_path, 0)
 
 
-def test_real_samples(shared_samples):
-    s = load_middlebury_scene(shared_samples / "MiddEval3/trainingQ/Motorcycle")
+def test_real_samples(bundled_samples):
+    s = load_middlebury_scene(bundled_samples / "MiddEval3/trainingQ/Motorcycle")
     assert s.left.shape == (497, 741, 3) and s.max_disp == 70
     assert 0.8 < s.nonocc.mean() < s.valid.mean() < 1
-    k = load_kitti_frame(shared_samples / "kitti2015/training", "000046_10")
+    k = load_kitti_frame(bundled_samples / "kitti2015/training", "000046_10")
     assert k.left.shape == (375, 1242, 3) and k.nonocc is None and 0.1 < k.valid.mean() < 0.6
-    k = load_kitti_frame(shared_samples / "kitti2012/training", 0)
+    k = load_kitti_frame(bundled_samples / "kitti2012/training", 0)
     assert k.left.shape == (370, 1226, 3) and k.name == "kitti2012/000000_10"
 
 
@@ -105,11 +145,11 @@ def test_iter_dataset_layouts(tmp_path, rng):
         list(iter_dataset(tmp_path / "none"))
 
 
-def test_iter_dataset_real_folders(shared_samples):
+def test_iter_dataset_real_folders(bundled_samples):
     from stereo_edu.data.samples import iter_dataset
 
-    assert [s.name for s in iter_dataset(shared_samples / "MiddEval3/trainingQ")] == ["Motorcycle"]
-    assert [s.name for s in iter_dataset(shared_samples / "kitti2015/training")] == ["kitti2015/000046_10"]
+    assert [s.name for s in iter_dataset(bundled_samples / "MiddEval3/trainingQ")] == ["Motorcycle"]
+    assert [s.name for s in iter_dataset(bundled_samples / "kitti2015/training")] == ["kitti2015/000046_10"]
 
 
 def test_kitti_frame_with_only_the_non_occluded_map(tmp_path, rng):

@@ -1,6 +1,10 @@
 """Named stereo pairs with ground truth, ready for ``se.match`` and ``se.evaluate``.
 
-``load_sample("motorcycle")`` always works: scikit-image ships that pair.
+``load_sample("motorcycle")`` always works: scikit-image ships that pair.  A clone of the
+repository also has four real pairs in ``data/samples/`` (:data:`BUNDLED`, byte for byte from
+the datasets' public copies, with their licences in ``data/samples/README.md``):
+``"middlebury2014-motorcycle-q"``, ``"kitti2015-000046"``, ``"kitti2012-000000"`` and
+``"middlebury2001-tsukuba"``.
 Pairs in the official folder layouts load with :func:`load_middlebury_scene`
 (MiddEval3), :func:`load_middlebury_classic` (the Middlebury 2001, 2003, 2005
 and 2006 scenes) and :func:`load_kitti_frame` (KITTI 2012 / 2015 training);
@@ -24,8 +28,11 @@ from .io import (
     read_pfm,
 )
 
-__all__ = ["StereoSample", "load_sample", "load_middlebury_scene", "load_middlebury_classic",
+__all__ = ["BUNDLED", "StereoSample", "load_sample", "load_middlebury_scene", "load_middlebury_classic",
            "load_kitti_frame", "load_sceneflow_pair", "sample_names", "iter_dataset"]
+
+#: The bundled real pairs: ``data/samples/`` of the repository (not in an installed wheel).
+BUNDLED = Path(__file__).resolve().parents[2] / "data" / "samples"
 
 
 def load_middlebury_classic(folder, *, scale: float | None = None) -> StereoSample:
@@ -100,12 +107,29 @@ def _motorcycle() -> StereoSample:
     return _sample("motorcycle", left, right, disp_gt, nonocc, 64, calib)
 
 
+#: The bundled pairs: name -> (path below BUNDLED, loader of that path).
+_BUNDLED_SAMPLES = {
+    "middlebury2014-motorcycle-q": ("MiddEval3/trainingQ/Motorcycle", lambda p: load_middlebury_scene(p)),
+    "kitti2015-000046": ("kitti2015/training", lambda p: load_kitti_frame(p, "000046_10")),
+    "kitti2012-000000": ("kitti2012/training", lambda p: load_kitti_frame(p, "000000_10")),
+    "middlebury2001-tsukuba": ("middlebury2001/tsukuba", lambda p: load_middlebury_classic(p)),
+}
 _SAMPLES = {"motorcycle": _motorcycle}
 
 
+def _bundled(name: str) -> StereoSample:
+    import dataclasses
+
+    folder = BUNDLED / _BUNDLED_SAMPLES[name][0]
+    if not folder.is_dir():
+        raise FileNotFoundError(f"sample {name!r} is bundled with the repository (data/samples/); "
+                                f"{folder} is not there (an installed package has 'motorcycle' only)")
+    return dataclasses.replace(_BUNDLED_SAMPLES[name][1](folder), name=name)
+
+
 def sample_names() -> list[str]:
-    """Names that :func:`load_sample` knows."""
-    return sorted(_SAMPLES)
+    """Names that :func:`load_sample` knows here: ``"motorcycle"`` and the bundled pairs present."""
+    return list(_SAMPLES) + [n for n, (sub, _) in _BUNDLED_SAMPLES.items() if (BUNDLED / sub).is_dir()]
 
 
 def load_sample(name: str) -> StereoSample:
@@ -116,7 +140,11 @@ def load_sample(name: str) -> StereoSample:
     name : str or Path
         ``"motorcycle"`` (Middlebury 2014, 500x741, from scikit-image, ``max_disp`` 64;
         its ``nonocc`` mask is derived from the ground truth by
-        :func:`stereo_edu.geometry.occlusion_mask`), or a folder holding
+        :func:`stereo_edu.geometry.occlusion_mask`); a bundled pair:
+        ``"middlebury2014-motorcycle-q"`` (MiddEval3 quarter size, 741x497, ``max_disp`` 70
+        from its ``calib.txt``, ``mask0nocc``), ``"kitti2015-000046"`` (1242x375, ``max_disp``
+        192, sparse), ``"kitti2012-000000"`` (1226x370, 192), ``"middlebury2001-tsukuba"``
+        (384x288, 16); or a folder holding
         ``im0.png``, ``im1.png``, ``disp0GT.pfm`` (MiddEval3), or one Middlebury
         2001-2006 scene folder (see :func:`load_middlebury_classic`).
 
@@ -128,6 +156,8 @@ def load_sample(name: str) -> StereoSample:
     """
     if isinstance(name, str) and name in _SAMPLES:
         return _SAMPLES[name]()
+    if isinstance(name, str) and name in _BUNDLED_SAMPLES:
+        return _bundled(name)
     path = Path(name)
     if path.is_dir() and (path / "im0.png").is_file() and (path / "disp0GT.pfm").is_file():
         return load_middlebury_scene(path)
