@@ -8,7 +8,9 @@
 """
 
 from . import learned, peers, viz  # noqa: F401  (learned and peers register their methods)
+from .compare import compare
 from .data.samples import StereoSample, load_sample
+from .data.samples import sample_names as samples
 from .metrics import evaluate
 from .pipeline import aggregate, cost_volume, match
 from .registry import costs, methods
@@ -16,6 +18,6 @@ from .registry import costs, methods
 __version__ = "0.1.0"
 
 __all__ = [
-    "StereoSample", "load_sample", "cost_volume", "aggregate", "match", "evaluate",
+    "StereoSample", "load_sample", "samples", "cost_volume", "aggregate", "match", "evaluate", "compare",
     "methods", "costs", "viz", "__version__",
 ]

@@ -1,4 +1,4 @@
-"""The ``stereo-edu`` command: match, eval, demo, download, train, list.
+"""The ``stereo-edu`` command: match, eval, compare, demo, download, train, list.
 
 Bad arguments and unreadable files end with exit status 2 and one line on
 stderr, never a traceback.
@@ -56,11 +56,23 @@ def cmd_match(args) -> int:
     check_method(args.method)
     if args.cost is not None:
         get_cost(args.cost)
-    if (args.ply is None) != (args.calib is None):
+    sample = None
+    if args.right is None:                          # one argument: a sample name or a scene folder
+        sample = load_sample(args.left)
+    elif args.max_disp is None:
+        raise ValueError("--max-disp is required for a pair of image files (a sample knows its own)")
+    calib = sample.calib if sample is not None and args.calib is None else None
+    if args.ply is not None and args.calib is None and calib is None:
+        raise ValueError("--ply needs --calib: the point cloud needs the calibration")
+    if args.calib is not None and args.ply is None:
         raise ValueError("--ply and --calib go together: the point cloud needs the calibration")
     ply = None if args.ply is None else _check_ply(Path(args.ply))
-    calib = None if args.calib is None else read_calib(args.calib)
-    left, right = read_image(args.left), read_image(args.right)
+    calib = read_calib(args.calib) if args.calib is not None else calib
+    if sample is not None:
+        left, right = sample.left, sample.right
+        args.max_disp = args.max_disp or sample.max_disp
+    else:
+        left, right = read_image(args.left), read_image(args.right)
     if calib is not None and (calib.height, calib.width) != left.shape[:2]:
         raise ValueError(f"--calib {args.calib} is for {calib.width}x{calib.height} images, "
                          f"the pair is {left.shape[1]}x{left.shape[0]}")
@@ -309,6 +321,19 @@ def _stored_config(out):
     return TrainConfig.from_dict(ckpt.get("extra", {}).get("train", {}))
 
 
+def cmd_compare(args) -> int:
+    from .compare import compare, scoreboard
+
+    out = Path(args.out) if args.out else _free_path(Path(f"stereo-edu-compare-{Path(args.sample).name}.png"))
+    result = compare(args.sample, args.methods, cost=args.cost, max_disp=args.max_disp, out=out,
+                     checkpoint=args.checkpoint)
+    print(f"{result['sample']}: max_disp {result['max_disp']}, missing estimates count as errors; "
+          f"the benchmark's metrics: {', '.join(result['metrics'])}")
+    print(scoreboard(result))
+    print(f"figure: {result['figure']}")
+    return 0
+
+
 def cmd_list(args) -> int:
     print("methods:", ", ".join(methods()))
     print("costs:  ", ", ".join(costs()))
@@ -339,9 +364,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     m = sub.add_parser("match", help="disparity map of a rectified pair")
-    m.add_argument("left", help="left (reference) image")
-    m.add_argument("right", help="right image")
-    m.add_argument("--max-disp", type=int, required=True, help="disparities 0 .. D-1 are searched")
+    m.add_argument("left", help="left (reference) image, or a sample name (stereo-edu list) alone")
+    m.add_argument("right", nargs="?", help="right image (left out for a sample)")
+    m.add_argument("--max-disp", type=int,
+                   help="disparities 0 .. D-1 are searched; required for image files (a sample: its own)")
     _add_match_flags(m)
     m.add_argument("-o", "--output", required=True, help="output: .pfm, .png (KITTI uint16) or .npy")
     m.add_argument("--calib", help="MiddEval3 calib.txt of the pair, for --ply")
@@ -355,6 +381,16 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="print the metrics as JSON (mean and per pair)")
     e.add_argument("--csv", action="store_true", help="print one CSV row per pair and the mean")
     e.set_defaults(run=cmd_eval)
+
+    c = sub.add_parser("compare", help="several methods on one pair: a scoreboard and a figure")
+    c.add_argument("sample", help="a sample name (stereo-edu list) or a scene folder")
+    c.add_argument("--methods", required=True, metavar="LIST",
+                   help="comma-separated method names, e.g. box,guided,sgm,two-stream")
+    c.add_argument("--cost", help="cost of the classical methods; default ad")
+    c.add_argument("--max-disp", type=int, help="default: the sample's own")
+    c.add_argument("--checkpoint", help="network for the two-stream rows (default: the shipped one)")
+    c.add_argument("--out", help="figure path (default: stereo-edu-compare-SAMPLE.png, never overwritten)")
+    c.set_defaults(run=cmd_compare)
 
     d = sub.add_parser("demo", help="every method on the Motorcycle pair, with OpenCV SGBM beside")
     d.add_argument("--sample", default="motorcycle")

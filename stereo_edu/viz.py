@@ -13,7 +13,7 @@ from matplotlib.figure import Figure
 
 from ._checks import as_image, check_disp
 
-__all__ = ["colorize_disp", "error_image", "plot_panel", "ERROR_BINS"]
+__all__ = ["colorize_disp", "error_image", "plot_panel", "plot_comparison", "ERROR_BINS"]
 
 #: KITTI devkit's error colours: ``(low, high, (R, G, B))`` for the normalised
 #: error ``min(|e| / 3, 20 |e| / d_gt)``, so 1 is the D1 threshold.
@@ -130,4 +130,67 @@ def plot_panel(left, disp_gt, estimates, max_disp: float, *, nonocc=None,
         _show(ax, image, title)
     for ax in axes[len(panels):]:
         ax.set_axis_off()
+    return fig
+
+
+def _error_colorbar(fig: Figure, ax) -> None:
+    """A colour bar of :data:`ERROR_BINS` beside ``ax``: the normalised error, 1 = a D1 error."""
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+
+    edges = [low for low, _, _ in ERROR_BINS] + [32.0]
+    cmap = ListedColormap([np.array(c) / 255 for _, _, c in ERROR_BINS])
+    bar = fig.colorbar(ScalarMappable(BoundaryNorm(edges, cmap.N), cmap), ax=ax, fraction=0.046, pad=0.02,
+                       ticks=[0, 0.25, 1, 4, 16], spacing="uniform")
+    bar.ax.set_yticklabels(["0", "1/4", "1", "4", ">16"])
+    bar.set_label("error / D1 threshold", fontsize=8)
+
+
+def plot_comparison(left, disp_gt, estimates: dict, max_disp: float, *, nonocc=None, valid=None,
+                    metric: str = "bad2") -> Figure:
+    """One row a method: its disparity and its error map, each with a colour bar; the first row
+    holds the left image and the ground truth.
+
+    Parameters
+    ----------
+    left : (H, W) or (H, W, 3) ndarray
+    disp_gt : (H, W) float ndarray
+        NaN where unknown.
+    estimates : dict of str to (H, W) ndarray
+        Maps by method name, drawn in that order.
+    max_disp : float
+        Top of the disparity colour range (one range for every panel, so colours compare).
+    nonocc, valid : (H, W) bool ndarray, optional
+        Occluded pixels are dimmed in the error maps; ``valid`` limits the scored pixels.
+    metric : str
+        A key of :func:`stereo_edu.evaluate` printed in each title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from .metrics import evaluate
+
+    left = as_image(left, "left")
+    H, W = disp_gt.shape
+    rows = 1 + len(estimates)
+    panel_w = 6.0
+    fig = Figure(figsize=(2 * panel_w + 1.6, rows * (panel_w * H / W + 0.45)), layout="constrained")
+    axes = fig.subplots(rows, 2, squeeze=False)
+    cmap = colormaps["turbo"].with_extremes(bad="black")
+
+    def disparity(ax, disp, title):
+        im = ax.imshow(np.ma.masked_invalid(disp), cmap=cmap, vmin=0, vmax=max_disp, interpolation="nearest")
+        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.02).set_label("disparity px (black: none)", fontsize=8)
+        ax.set_title(title, fontsize=9)
+        ax.set_axis_off()
+
+    _show(axes[0, 0], left.squeeze(), "left")
+    disparity(axes[0, 1], disp_gt, "ground truth")
+    for row, (name, disp) in enumerate(estimates.items(), start=1):
+        score = evaluate(disp, disp_gt, valid=valid)[metric]
+        disparity(axes[row, 0], disp, f"{name}: {metric} {score:.2f} %")
+        _show(axes[row, 1], error_image(disp, disp_gt, nonocc=nonocc), f"{name}: error"
+              + (" (occluded pixels dimmed)" if nonocc is not None else ""))
+        _error_colorbar(fig, axes[row, 1])
     return fig

@@ -174,17 +174,17 @@ def test_eval_puts_the_baselines_beside_any_method(method, cost, capsys):
         se.match(*small, 16, method=method, cost="census")
 
 
-def test_eval_real_dataset_folders(shared_samples, capsys):
-    assert main(["eval", str(shared_samples / "MiddEval3/trainingQ"), "--method", "box", "--json"]) == 0
+def test_eval_real_dataset_folders(bundled_samples, capsys):
+    assert main(["eval", str(bundled_samples / "MiddEval3/trainingQ"), "--method", "box", "--json"]) == 0
     got = json.loads(capsys.readouterr().out)
     assert got["scenes"][0]["source"] == "Motorcycle" and 0 < got["nonocc_bad2"] < got["bad2"]
-    assert main(["eval", str(shared_samples / "kitti2015/training"), "--method", "box", "--json"]) == 0
+    assert main(["eval", str(bundled_samples / "kitti2015/training"), "--method", "box", "--json"]) == 0
     got = json.loads(capsys.readouterr().out)
     assert 0 < got["d1"] < 100 and got["max_disp"] == 192
 
 
-def test_match_writes_a_point_cloud(tmp_path, shared_samples, capsys):
-    scene = shared_samples / "MiddEval3/trainingQ/Motorcycle"
+def test_match_writes_a_point_cloud(tmp_path, bundled_samples, capsys):
+    scene = bundled_samples / "MiddEval3/trainingQ/Motorcycle"
     out, ply = tmp_path / "d.pfm", tmp_path / "cloud.ply"
     argv = ["match", str(scene / "im0.png"), str(scene / "im1.png"), "--max-disp", "70", "--method", "box",
             "--calib", str(scene / "calib.txt"), "--ply", str(ply), "-o", str(out)]
@@ -193,9 +193,32 @@ def test_match_writes_a_point_cloud(tmp_path, shared_samples, capsys):
     assert "element vertex 368277" in header and "property uchar red" in header      # 741 x 497, dense
     assert "cloud.ply: 368277 points" in capsys.readouterr().out
     no_calib = [a for i, a in enumerate(argv) if a != "--calib" and argv[i - 1] != "--calib"]
-    _fails(no_calib, capsys, "--ply and --calib go together")
+    _fails(no_calib, capsys, "--ply needs --calib")
     from tests.test_io import CALIB
 
     (tmp_path / "calib.txt").write_text(CALIB.replace("width=741", "width=640"))
     argv[argv.index("--calib") + 1] = str(tmp_path / "calib.txt")
     _fails(argv, capsys, "is for 640x497 images, the pair is 741x497")
+
+
+def test_match_and_eval_take_a_sample_name(tmp_path, capsys):
+    out = tmp_path / "t.pfm"
+    assert main(["match", "middlebury2001-tsukuba", "--method", "sgm", "--cost", "census", "-o", str(out)]) \
+        == 0
+    s = se.load_sample("middlebury2001-tsukuba")
+    np.testing.assert_array_equal(read_pfm(out), se.match(s.left, s.right, 16, method="sgm", cost="census"))
+    assert "384x288 disparity" in capsys.readouterr().out
+    assert main(["eval", "kitti2012-000000", "--method", "box", "--csv"]) == 0
+    assert capsys.readouterr().out.splitlines()[1].startswith("box,ad,kitti2012-000000,192,")
+    assert main(["match", "middlebury2014-motorcycle-q", "--max-disp", "64", "-o", str(tmp_path / "m.pfm"),
+                 "--ply", str(tmp_path / "m.ply")]) == 0                  # the sample's calib.txt
+    assert (tmp_path / "m.ply").stat().st_size > 1000
+    capsys.readouterr()
+    assert main(["match", str(tmp_path / "l.png"), "-o", str(out)]) == 2          # not a sample
+    assert main(["match", "kitti2015-000046", "--ply", str(tmp_path / "k.ply"),
+                 "-o", str(tmp_path / "k.pfm")]) == 2
+    assert "--ply needs --calib" in capsys.readouterr().err
+    Image.fromarray(s.left).save(tmp_path / "a.png")
+    a = str(tmp_path / "a.png")
+    assert main(["match", a, a, "-o", str(tmp_path / "x.pfm")]) == 2
+    assert "--max-disp is required for a pair of image files" in capsys.readouterr().err
