@@ -325,8 +325,8 @@ def cmd_compare(args) -> int:
     from .compare import compare, scoreboard
 
     out = Path(args.out) if args.out else _free_path(Path(f"stereo-edu-compare-{Path(args.sample).name}.png"))
-    result = compare(args.sample, args.methods, cost=args.cost, max_disp=args.max_disp, out=out,
-                     checkpoint=args.checkpoint)
+    result = compare(args.sample, args.methods, cost=args.cost, max_disp=args.max_disp, fill=args.fill,
+                     out=out, checkpoint=args.checkpoint)
     print(f"{result['sample']}: max_disp {result['max_disp']}, missing estimates count as errors; "
           f"the benchmark's metrics: {', '.join(result['metrics'])}")
     print(scoreboard(result))
@@ -388,6 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated method names, e.g. box,guided,sgm,two-stream")
     c.add_argument("--cost", help="cost of the classical methods; default ad")
     c.add_argument("--max-disp", type=int, help="default: the sample's own")
+    c.add_argument("--fill", action="store_true", help="fill every method's holes alike before scoring")
     c.add_argument("--checkpoint", help="network for the two-stream rows (default: the shipped one)")
     c.add_argument("--out", help="figure path (default: stereo-edu-compare-SAMPLE.png, never overwritten)")
     c.set_defaults(run=cmd_compare)

@@ -49,7 +49,7 @@ def _parse_methods(methods) -> list[str]:
     return list(methods)
 
 
-def compare(sample, methods, *, cost: str | None = None, max_disp: int | None = None,
+def compare(sample, methods, *, cost: str | None = None, max_disp: int | None = None, fill: bool = False,
             out=None, checkpoint=None) -> dict:
     """Run ``methods`` on one pair and score them alike.
 
@@ -64,6 +64,9 @@ def compare(sample, methods, *, cost: str | None = None, max_disp: int | None = 
         (``opencv-sgbm``, ``best-classical``) compute their own.
     max_disp : int, optional
         Disparities searched; the sample's own by default.
+    fill : bool
+        Fill every method's holes alike (``se.match(..., fill=True)``), so that a sparse method is
+        not scored on its holes (they count as errors otherwise).
     out : str or Path, optional
         Write the figure there (``.png``, ``.pdf``, ``.svg``); an existing file is never replaced.
     checkpoint : str or Path, optional
@@ -77,6 +80,8 @@ def compare(sample, methods, *, cost: str | None = None, max_disp: int | None = 
         ``"estimates"`` (the maps by method) and ``"figure"`` (the path written, or None).
     """
     methods = _parse_methods(methods)
+    if not isinstance(fill, bool):
+        raise ValueError(f"fill must be True or False, got {fill!r}")
     if cost is not None:
         registry.get_cost(cost)
     figure = _check_figure_path(out)
@@ -86,6 +91,8 @@ def compare(sample, methods, *, cost: str | None = None, max_disp: int | None = 
     for method in methods:
         learned = registry.get_matcher(method) is not None
         options = {} if learned else {"cost": cost or "ad"}
+        if fill:
+            options["fill"] = True
         if checkpoint is not None and method in ("two-stream", "census+two-stream"):
             options["checkpoint"] = checkpoint
         t = time.perf_counter()
@@ -101,7 +108,7 @@ def compare(sample, methods, *, cost: str | None = None, max_disp: int | None = 
         fig = plot_comparison(s.left, s.disp_gt, estimates, max_disp, nonocc=s.nonocc, metric=metrics[0],
                               valid=s.valid)
         fig.savefig(figure, dpi=90)
-    return {"sample": s.name, "max_disp": max_disp, "metrics": metrics, "rows": rows,
+    return {"sample": s.name, "max_disp": max_disp, "fill": fill, "metrics": metrics, "rows": rows,
             "estimates": estimates, "figure": figure}
 
 

@@ -32,6 +32,15 @@ def test_compare_equals_one_match_per_method(tsukuba, tmp_path):
     assert "opencv-sgbm  own" in table
 
 
+def test_fill_applies_to_every_method(tsukuba):
+    result = compare(tsukuba, ["opencv-sgbm", "box"], fill=True)
+    assert all(r["density"] == 100 for r in result["rows"]) and result["fill"] is True
+    np.testing.assert_array_equal(result["estimates"]["opencv-sgbm"],
+                                  se.match(tsukuba.left, tsukuba.right, 16, method="opencv-sgbm", fill=True))
+    with pytest.raises(ValueError, match="fill must be True or False"):
+        compare(tsukuba, ["box"], fill="yes")
+
+
 def test_compare_never_replaces_a_file(tsukuba, tmp_path):
     (tmp_path / "c.png").write_bytes(b"mine")
     with pytest.raises(FileExistsError, match="compare never replaces a file"):

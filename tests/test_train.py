@@ -239,7 +239,7 @@ def test_a_fine_tuning_run_starts_from_the_weights_and_records_its_lineage(tiny_
     train(one, tmp_path / "ft3", progress=False)
     after = load_checkpoint(tmp_path / "ft3" / MODEL)[0].state_dict()
     for name, p in parent_model.named_parameters():
-        assert float((after[name] - p).abs().max()) < 1e-6, name
+        assert float((after[name] - p.detach()).abs().max()) < 1e-6, name
     # resuming a fine-tuning run keeps the lineage
     train(dataclasses.replace(cfg, steps=3), tmp_path / "ft4", progress=False, stop_after=1)
     train(None, tmp_path / "ft4", resume=True, progress=False)
