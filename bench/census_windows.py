@@ -2,8 +2,8 @@
 
     python bench/census_windows.py [--checkpoint FILE] [--samples DIR] [--json OUT]
 
-For every pair -- the bundled Motorcycle, and the pairs of ``--samples`` (by default
-``../shared/stereo-samples`` when it is there; none of them is ever trained on) -- it
+For every pair -- the Motorcycle sample, and the pairs of ``--samples`` (by default the four
+real pairs bundled in ``data/samples/``; none of them is ever trained on) -- it
 scores, each at the pair's own ``max_disp``, ``box`` (r = 4), ``guided`` (r = 9) and
 ``sgm`` on the census cost, the learned windows (``census+two-stream``, the default
 checkpoint or ``--checkpoint``) and the paper's stream on the same cost
@@ -45,7 +45,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", default=str(CENSUS_CHECKPOINT))
-    parser.add_argument("--samples", default=str(ROOT.parent / "shared" / "stereo-samples"))
+    parser.add_argument("--samples", default=str(ROOT / "data" / "samples"))
     parser.add_argument("--json", help="write the rows to this file (refused if it exists)")
     parser.add_argument("--no-range", action="store_true", help="skip the KITTI range check")
     args = parser.parse_args()
