@@ -17,7 +17,7 @@ import numpy as np
 
 from . import __version__
 from .data.io import _atomic_write, read_calib, read_image, write_kitti_disp, write_pfm, write_ply
-from .data.samples import iter_dataset, load_sample, sample_names
+from .data.samples import iter_dataset, load_sample, sample_files, sample_names
 from .metrics import evaluate
 from .pipeline import BEST_CLASSICAL, match
 from .registry import check_method, costs, get_cost, get_matcher, methods
@@ -51,6 +51,23 @@ def _check_output(path: Path) -> Path:
     return path
 
 
+def _check_writes(outputs: dict[str, Path], inputs: list, force: bool) -> None:
+    """Refuse to write over an input (ever), the same file twice, or an existing file without --force."""
+    def same(a: Path, b: Path) -> bool:
+        return a.resolve() == b.resolve() or (a.exists() and b.exists() and a.samefile(b))
+
+    named = list(outputs.items())
+    for i, (flag, path) in enumerate(named):
+        for source in inputs:
+            if source is not None and Path(source).exists() and same(path, Path(source)):
+                raise ValueError(f"{flag} {path} is an input of this command; choose another output name")
+        for other_flag, other in named[i + 1:]:
+            if same(path, other):
+                raise ValueError(f"{flag} and {other_flag} name the same file {path}")
+        if path.exists() and not force:
+            raise FileExistsError(f"{flag} {path} exists; pass --force to replace it")
+
+
 def cmd_match(args) -> int:
     out = _check_output(Path(args.output))
     check_method(args.method)
@@ -67,6 +84,10 @@ def cmd_match(args) -> int:
     if args.calib is not None and args.ply is None:
         raise ValueError("--ply and --calib go together: the point cloud needs the calibration")
     ply = None if args.ply is None else _check_ply(Path(args.ply))
+    inputs = [args.left, args.right, args.calib]
+    if sample is not None:                       # the files of the scene folder or the bundled sample
+        inputs += sample_files(args.left)
+    _check_writes({"-o": out, **({"--ply": ply} if ply is not None else {})}, inputs, args.force)
     calib = read_calib(args.calib) if args.calib is not None else calib
     if sample is not None:
         left, right = sample.left, sample.right
@@ -112,9 +133,20 @@ def _parse_param(text: str) -> tuple[str, object]:
     return key, {"true": True, "false": False}.get(value.lower(), value)
 
 
+#: ``se.match`` arguments that have flags of their own: ``-p`` may not set them.
+_RESERVED = {"method": "--method", "cost": "--cost", "subpixel": "--subpixel", "lr_check": "--lr-check",
+             "speckles": "--speckles", "fill": "--fill", "fuse": "--no-fuse", "max_disp": "--max-disp",
+             "checkpoint": "--checkpoint", "left": "the LEFT argument", "right": "the RIGHT argument",
+             "cost_params": "se.match(..., cost_params=...) from Python (the command takes the "
+                            "cost's defaults)"}
+
+
 def _match_options(args) -> dict:
     """The keyword arguments of ``se.match`` that the shared flags name."""
     params = dict(args.param)
+    for key in params:
+        if key in _RESERVED:
+            raise ValueError(f"-p {key}=...: {key} is not an option of the method; use {_RESERVED[key]}")
     if args.checkpoint is not None:
         params["checkpoint"] = args.checkpoint
     fuse = {} if args.fuse else {"fuse": False}              # learned matchers take no fuse
@@ -201,6 +233,8 @@ def cmd_demo(args) -> int:
     from .ref.disparity import fill_holes
 
     out = Path(args.out) if args.out else _free_path(Path("stereo-edu-demo.png"))
+    if out.exists():
+        raise FileExistsError(f"--out {out} exists; choose another name (the demo never replaces a file)")
     if out.suffix.lower() not in (".png", ".pdf", ".svg", ".jpg"):
         raise ValueError(f"--out {out}: expected a .png, .pdf, .svg or .jpg file name")
     if not out.parent.is_dir():
@@ -372,6 +406,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("-o", "--output", required=True, help="output: .pfm, .png (KITTI uint16) or .npy")
     m.add_argument("--calib", help="MiddEval3 calib.txt of the pair, for --ply")
     m.add_argument("--ply", help="also write a coloured point cloud (needs --calib)")
+    m.add_argument("--force", action="store_true",
+                   help="replace an existing -o / --ply file (an input is never replaced)")
     m.set_defaults(run=cmd_match)
 
     e = sub.add_parser("eval", help="score a method on a pair with ground truth")

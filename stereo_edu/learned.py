@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +51,25 @@ MAX_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("two_stream_max.pt")
 NONE_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("none.pt")
 
 
+def check_device(device) -> str:
+    """``device`` as a torch device string, or a ValueError that names it: not a device, or one
+    this machine does not have."""
+    import torch
+
+    if not isinstance(device, str | torch.device):
+        raise ValueError(f"device must be a string such as 'cpu' or 'cuda', got {device!r}")
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, ValueError):
+        raise ValueError(f"device {str(device)!r} is not a torch device (expected 'cpu', 'cuda', "
+                         "'cuda:1', ...)") from None
+    if parsed.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {str(device)!r}: torch sees no CUDA device here")
+    if parsed.type == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(f"device {str(device)!r}: torch sees no MPS device here")
+    return str(parsed)
+
+
 def with_max_disp(model, max_disp: int):
     """``model``, or a copy of it searching ``max_disp`` disparities (the weights do not depend on it)."""
     from .nn.model import StereoNet
@@ -85,6 +105,9 @@ def _run(method: str, left, right, max_disp: int, checkpoint, default: Path, dev
     if C != 3:
         raise ValueError(f"method {method!r} needs RGB images (H, W, 3), got {left.shape}")
     max_disp = check_max_disp(max_disp, W)
+    if checkpoint is not None and not isinstance(checkpoint, str | os.PathLike):
+        raise ValueError(f"checkpoint must be the path of a file, got {checkpoint!r}")
+    device = check_device(device)
     path = Path(checkpoint) if checkpoint is not None else default
     if checkpoint is None and not path.is_file():
         raise ValueError(f"method {method!r} needs a trained network: pass checkpoint=FILE "

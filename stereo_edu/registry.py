@@ -52,7 +52,7 @@ def register_matcher(name: str):
 
 
 def _get(table: dict, kind: str, name: str) -> Callable:
-    if name not in table:
+    if not isinstance(name, str) or name not in table:
         known = ", ".join(table)
         raise ValueError(f"unknown {kind} {name!r}; known {kind}s: {known}")
     return table[name]
@@ -76,6 +76,9 @@ def get_matcher(name: str) -> Callable | None:
 
 def check_method(name: str) -> None:
     """Raise a ValueError listing every method when ``name`` is none of them."""
+    if not isinstance(name, str):
+        raise ValueError(f"method must be a method name (a str), got {name!r}; known methods: "
+                         f"{', '.join(methods())}")
     if name not in _AGGREGATIONS and name not in _MATCHERS:
         raise ValueError(f"unknown method {name!r}; known methods: {', '.join(methods())}")
 

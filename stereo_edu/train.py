@@ -457,8 +457,9 @@ def _is_best(history: list[dict]) -> bool:
 def _check_out(out: Path, resume: bool) -> None:
     if out.exists() and not out.is_dir():
         raise ValueError(f"out {out} exists and is not a folder")
-    if not resume and (out / CHECKPOINT).exists():
-        raise ValueError(f"out {out} already holds a training run ({CHECKPOINT}); pass resume=True "
+    held = [name for name in (CHECKPOINT, MODEL, BEST, HISTORY) if (out / name).exists()]
+    if not resume and held:
+        raise ValueError(f"out {out} already holds a training run ({', '.join(held)}); pass resume=True "
                          "(--resume) to continue it, or choose another folder")
     if resume and not (out / CHECKPOINT).exists():
         raise FileNotFoundError(f"out {out}: no {CHECKPOINT} to resume from")
@@ -517,6 +518,8 @@ def train(cfg: TrainConfig | None, out, *, resume: bool = False, progress: bool 
     """
     if not isinstance(cfg, TrainConfig) and not (cfg is None and resume):
         raise ValueError(f"cfg must be a TrainConfig (or None with resume=True), got {type(cfg).__name__}")
+    if not isinstance(out, str | os.PathLike) or not str(out).strip():
+        raise ValueError(f"out must be a folder name, got {out!r}")
     out = Path(out)
     rank, world = _distributed()
     _check_out(out, resume)
@@ -544,9 +547,9 @@ def train(cfg: TrainConfig | None, out, *, resume: bool = False, progress: bool 
         model = StereoNet(cfg.model_config())
         if cfg.init is not None:
             lineage = _init_from(model, cfg)
-    device = torch.device(cfg.device)
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device {cfg.device!r}: torch sees no CUDA device here")
+    from .learned import check_device
+
+    device = torch.device(check_device(cfg.device))
     if ckpt is not None and device.type == "cuda" and "cuda" in extra["rng"]:
         torch.cuda.set_rng_state(extra["rng"]["cuda"], device)
     model.to(device).train()

@@ -192,6 +192,7 @@ def test_match_writes_a_point_cloud(tmp_path, bundled_samples, capsys):
     header = ply.read_bytes().split(b"end_header\n")[0].decode()
     assert "element vertex 368277" in header and "property uchar red" in header      # 741 x 497, dense
     assert "cloud.ply: 368277 points" in capsys.readouterr().out
+    argv.append("--force")                                    # d.pfm and cloud.ply exist now
     no_calib = [a for i, a in enumerate(argv) if a != "--calib" and argv[i - 1] != "--calib"]
     _fails(no_calib, capsys, "--ply needs --calib")
     from tests.test_io import CALIB
@@ -222,3 +223,50 @@ def test_match_and_eval_take_a_sample_name(tmp_path, capsys):
     a = str(tmp_path / "a.png")
     assert main(["match", a, a, "-o", str(tmp_path / "x.pfm")]) == 2
     assert "--max-disp is required for a pair of image files" in capsys.readouterr().err
+
+
+def test_match_never_writes_over_an_input_and_asks_before_replacing(tmp_path, pair, capsys):
+    left, right = (str(p) for p in pair)
+    before = pair[0].read_bytes()
+    base = ["match", left, right, "--max-disp", "4", "--method", "wta"]
+    for target in (left, right):
+        for extra in ([], ["--force"]):
+            assert main([*base, "-o", target.replace(".png", ".png"), *extra]) == 2
+            assert "is an input of this command" in capsys.readouterr().err
+    assert pair[0].read_bytes() == before
+    out = str(tmp_path / "d.pfm")
+    assert main([*base, "-o", out]) == 0
+    capsys.readouterr()
+    assert main([*base, "-o", out]) == 2
+    assert f"-o {out} exists; pass --force to replace it" in capsys.readouterr().err
+    assert main([*base, "-o", out, "--force"]) == 0
+    scene = tmp_path / "scene"
+    from tests.test_samples import _write_scene
+
+    _write_scene(scene, np.random.default_rng(0), H=12, W=40)
+    assert main(["match", str(scene), "-o", str(scene / "im0.png"), "--force"]) == 2
+    assert "is an input of this command" in capsys.readouterr().err
+    calib = scene / "calib.txt"
+    assert main(["match", str(scene), "--max-disp", "8", "-o", str(tmp_path / "s.pfm"),
+                 "--calib", str(calib), "--ply", str(calib), "--force"]) == 2
+    assert "--ply" in capsys.readouterr().err
+
+
+def test_demo_refuses_an_existing_out(tmp_path, capsys):
+    (tmp_path / "fig.png").write_bytes(b"mine")
+    assert main(["demo", "--out", str(tmp_path / "fig.png")]) == 2
+    assert "the demo never replaces a file" in capsys.readouterr().err
+    assert (tmp_path / "fig.png").read_bytes() == b"mine"
+
+
+@pytest.mark.parametrize("param, flag", [("fill=true", "--fill"), ("method=sgm", "--method"),
+                                         ("max_disp=8", "--max-disp"), ("cost_params=x", "cost_params=")])
+def test_params_that_have_flags_are_refused(pair, tmp_path, capsys, param, flag):
+    argv = ["match", str(pair[0]), str(pair[1]), "--max-disp", "4", "-p", param,
+            "-o", str(tmp_path / "d.pfm")]
+    _fails(argv, capsys, f"is not an option of the method; use {flag}" if flag != "cost_params=" else flag)
+
+
+def test_train_with_a_bogus_device_is_one_line(tmp_path, capsys):
+    _fails(["train", "--out", str(tmp_path / "r"), "--device", "bogus", "--steps", "1"], capsys,
+           "'bogus' is not a torch device")

@@ -81,3 +81,24 @@ def test_cli_checkpoint_flag(checkpoint, pair, tmp_path, capsys):
     (tmp_path / "broken.pt").write_bytes(checkpoint[0].read_bytes()[:200])
     assert main(argv) == 2
     assert "not a readable checkpoint" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("device, match", [
+    (5, "device must be a string"), ("bogus", "'bogus' is not a torch device"),
+    *([] if torch.cuda.is_available() else [("cuda", "'cuda': torch sees no CUDA device here")]),
+])
+def test_bad_devices_are_named(device, match):
+    from stereo_edu.learned import check_device
+
+    with pytest.raises(ValueError, match=match):
+        check_device(device)
+    pair = [np.zeros((16, 32, 3), np.uint8)] * 2
+    with pytest.raises(ValueError, match=match):
+        se.match(*pair, 8, method="two-stream", device=device)
+
+
+@pytest.mark.parametrize("checkpoint", [123, ["a.pt"]])
+def test_a_checkpoint_that_is_not_a_path_is_named(checkpoint):
+    pair = [np.zeros((16, 32, 3), np.uint8)] * 2
+    with pytest.raises(ValueError, match="checkpoint must be the path of a file"):
+        se.match(*pair, 8, method="two-stream", checkpoint=checkpoint)

@@ -93,3 +93,11 @@ def test_bad_inputs(rng, call, match):
     left, right = _shifted_pair(rng, 1)
     with pytest.raises(ValueError, match=match):
         call(left, right)
+
+
+@pytest.mark.parametrize("kw, match", [({"method": ["box"]}, "method must be a method name"),
+                                       ({"cost": ["ad"]}, "unknown cost"), ({"method": 3}, "got 3")])
+def test_names_of_the_wrong_type_are_named(kw, match):
+    pair = [np.zeros((8, 16), np.uint8)] * 2
+    with pytest.raises(ValueError, match=match):
+        se.match(*pair, 4, **kw)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -488,3 +489,19 @@ def test_torchrun_trains_with_two_processes(tmp_path):
     model, ckpt = load_checkpoint(tmp_path / "ddp" / MODEL)
     assert ckpt["extra"]["world_size"] == 2 and ckpt["extra"]["step"] == 4
     assert all(torch.isfinite(p).all() for p in model.parameters())
+
+
+@pytest.mark.parametrize("left_over", [MODEL, BEST, HISTORY])
+def test_a_run_folder_is_recognised_by_any_of_its_files(tmp_path, left_over):
+    """A finished run whose checkpoint.pt was deleted is still a run: nothing in it is replaced."""
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / left_over).write_bytes(b"mine")
+    with pytest.raises(ValueError, match=re.escape(f"already holds a training run ({left_over})")):
+        train(TINY, tmp_path / "run", progress=False)
+    assert (tmp_path / "run" / left_over).read_bytes() == b"mine"
+
+
+@pytest.mark.parametrize("out", ["", "  ", None])
+def test_an_empty_out_is_refused(out):
+    with pytest.raises(ValueError, match="out must be a folder name"):
+        train(TINY, out, progress=False)

@@ -29,7 +29,7 @@ from .io import (
 )
 
 __all__ = ["BUNDLED", "StereoSample", "load_sample", "load_middlebury_scene", "load_middlebury_classic",
-           "load_kitti_frame", "load_sceneflow_pair", "sample_names", "iter_dataset"]
+           "load_kitti_frame", "load_sceneflow_pair", "sample_files", "sample_names", "iter_dataset"]
 
 #: The bundled real pairs: ``data/samples/`` of the repository (not in an installed wheel).
 BUNDLED = Path(__file__).resolve().parents[2] / "data" / "samples"
@@ -125,6 +125,13 @@ def _bundled(name: str) -> StereoSample:
         raise FileNotFoundError(f"sample {name!r} is bundled with the repository (data/samples/); "
                                 f"{folder} is not there (an installed package has 'motorcycle' only)")
     return dataclasses.replace(_BUNDLED_SAMPLES[name][1](folder), name=name)
+
+
+def sample_files(name) -> list[Path]:
+    """The files a sample name or a scene folder is read from (none for ``"motorcycle"``, which
+    scikit-image holds): what a command must never write over."""
+    folder = BUNDLED / _BUNDLED_SAMPLES[name][0] if name in _BUNDLED_SAMPLES else Path(name)
+    return [p for p in folder.rglob("*") if p.is_file()] if name not in _SAMPLES and folder.is_dir() else []
 
 
 def sample_names() -> list[str]:
