@@ -120,6 +120,9 @@ def _check_ply(path: Path) -> Path:
     return path
 
 
+_BOOLEANS = {"true": True, "false": False, "yes": True, "no": False, "on": True, "off": False}
+
+
 def _parse_param(text: str) -> tuple[str, object]:
     """``radius=8`` -> ("radius", 8); values are read as int, float, bool or left as text."""
     key, sep, value = text.partition("=")
@@ -130,7 +133,7 @@ def _parse_param(text: str) -> tuple[str, object]:
             return key, kind(value)
         except ValueError:
             pass
-    return key, {"true": True, "false": False}.get(value.lower(), value)
+    return key, _BOOLEANS.get(value.lower(), value)
 
 
 #: ``se.match`` arguments that have flags of their own: ``-p`` may not set them.

@@ -181,8 +181,9 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
            [2., 2., 2., 2., 2., 2., 2., 2., 2., 2., 2.]], dtype=float32)
     """
     registry.check_method(method)             # fail on a bad name before any work
-    if not isinstance(fuse, (bool, np.bool_)):
-        raise ValueError(f"fuse must be True or False, got {fuse!r}")
+    for flag, value in (("fuse", fuse), ("subpixel", subpixel), ("lr_check", lr_check), ("fill", fill)):
+        if not isinstance(value, bool | np.bool_):
+            raise ValueError(f"{flag} must be True or False, got {value!r}")
     raw = (left, right)
     left, right = check_pair(left, right)     # convert once; later checks are cheap on float32
     matcher = registry.get_matcher(method)

@@ -101,3 +101,11 @@ def test_names_of_the_wrong_type_are_named(kw, match):
     pair = [np.zeros((8, 16), np.uint8)] * 2
     with pytest.raises(ValueError, match=match):
         se.match(*pair, 4, **kw)
+
+
+@pytest.mark.parametrize("flag", ["subpixel", "lr_check", "fill", "fuse"])
+@pytest.mark.parametrize("value", ["no", "false", 1, None])
+def test_switches_must_be_booleans(flag, value):
+    pair = [np.zeros((8, 16), np.uint8)] * 2
+    with pytest.raises(ValueError, match=f"{flag} must be True or False, got {value!r}"):
+        se.match(*pair, 4, **{flag: value})
