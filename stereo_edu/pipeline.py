@@ -15,7 +15,7 @@ import inspect
 import numpy as np
 
 from . import registry
-from ._checks import check_cost_images, check_pair
+from ._checks import check_cost_images, check_int, check_pair
 from .ref import aggregate as ref_aggregate
 from .ref import cost as ref_cost
 from .ref import disparity as ref_disparity
@@ -184,6 +184,8 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
     for flag, value in (("fuse", fuse), ("subpixel", subpixel), ("lr_check", lr_check), ("fill", fill)):
         if not isinstance(value, bool | np.bool_):
             raise ValueError(f"{flag} must be True or False, got {value!r}")
+    speckles = check_int("speckles", speckles, 0, 2**31 - 1,
+                         "a patch size in pixels >= 0 (0: keep every patch)")
     raw = (left, right)
     left, right = check_pair(left, right)     # convert once; later checks are cheap on float32
     matcher = registry.get_matcher(method)

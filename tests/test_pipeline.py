@@ -109,3 +109,10 @@ def test_switches_must_be_booleans(flag, value):
     pair = [np.zeros((8, 16), np.uint8)] * 2
     with pytest.raises(ValueError, match=f"{flag} must be True or False, got {value!r}"):
         se.match(*pair, 4, **{flag: value})
+
+
+@pytest.mark.parametrize("speckles", [-5, 2.5, "100", True])
+def test_speckles_is_named(speckles):
+    pair = [np.zeros((8, 16), np.uint8)] * 2
+    with pytest.raises(ValueError, match=f"speckles must be a patch size in pixels >= 0 .*got {speckles!r}"):
+        se.match(*pair, 4, speckles=speckles)
