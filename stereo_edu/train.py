@@ -239,9 +239,7 @@ class TrainConfig:
         given with a value that differs from the checkpoint's raises a ValueError naming both;
         ``max_disp`` and ``soft_argmin_radius`` may differ (they do not shape the weights).
         """
-        from .nn.model import _read
-
-        stored = ModelConfig.from_dict(_read(Path(init), "cpu")["config"]).to_dict()
+        stored = load_checkpoint(init)[0].config.to_dict()
         clash = [f"{k} = {fields[k]!r} (asked) vs {stored[k]!r} (checkpoint)" for k in _ARCH_FIELDS
                  if k in fields and _as_stored(k, fields[k]) != stored[k]]
         if clash:
