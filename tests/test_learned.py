@@ -78,6 +78,7 @@ def test_cli_checkpoint_flag(checkpoint, pair, tmp_path, capsys):
     assert main(argv) == 0
     assert "cost learned" in capsys.readouterr().out and np.load(out).shape == (32, 64)
     argv[argv.index("two-stream") + 2] = str(tmp_path / "broken.pt")
+    argv.append("--force")                                                 # d.npy exists now
     (tmp_path / "broken.pt").write_bytes(checkpoint[0].read_bytes()[:200])
     assert main(argv) == 2
     assert "not a readable checkpoint" in capsys.readouterr().err
