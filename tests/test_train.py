@@ -247,6 +247,19 @@ def test_a_fine_tuning_run_starts_from_the_weights_and_records_its_lineage(tiny_
     assert torch.load(tmp_path / "ft4" / MODEL, weights_only=True)["extra"]["init"] == lineage
 
 
+def test_cli_fine_tunes_on_a_small_real_folder(tiny_run, tmp_path, rng, capsys):
+    """The issue's check: a fine-tuning run from --init on real crops of a small folder."""
+    _fake_scene(tmp_path / "real" / "a", rng, shift=3)
+    _fake_scene(tmp_path / "more" / "b", rng, shift=5)
+    argv = ["train", "--out", str(tmp_path / "ft"), "--init", str(tiny_run[0] / MODEL), "--steps", "2",
+            "--crop", "32x64", "--val-every", "0", "--val-pairs", "1", "--no-val-motorcycle", "--quiet",
+            "--real", str(tmp_path / "real"), str(tmp_path / "more"), "--real-fraction", "1"]
+    assert main(argv) == 0
+    train_cfg = torch.load(tmp_path / "ft" / MODEL, weights_only=True)["extra"]["train"]
+    assert train_cfg["real"] == [str(tmp_path / "real"), str(tmp_path / "more")]
+    assert train_cfg["init"] == str(tiny_run[0] / MODEL) and train_cfg["jitter"] is True
+
+
 def test_init_with_another_network_is_refused(tiny_run, tmp_path):
     cfg = dataclasses.replace(TINY, features=3, init=str(tiny_run[0] / MODEL))
     with pytest.raises(ValueError, match=r"the run's network differs from the checkpoint's: features = 3 "
