@@ -270,3 +270,12 @@ def test_params_that_have_flags_are_refused(pair, tmp_path, capsys, param, flag)
 def test_train_with_a_bogus_device_is_one_line(tmp_path, capsys):
     _fails(["train", "--out", str(tmp_path / "r"), "--device", "bogus", "--steps", "1"], capsys,
            "'bogus' is not a torch device")
+
+
+def test_a_folder_given_as_an_image_or_output_is_named(pair, tmp_path, capsys):
+    (tmp_path / "folder.png").mkdir()
+    _fails(["match", str(pair[0]), str(tmp_path / "folder.png"), "--max-disp", "4", "-o",
+            str(tmp_path / "d.pfm")], capsys, "folder.png is a folder, not a file")
+    (tmp_path / "out.pfm").mkdir()
+    _fails(["match", str(pair[0]), str(pair[1]), "--max-disp", "4", "-o", str(tmp_path / "out.pfm"),
+            "--force"], capsys, "out.pfm is a folder; give a file name to write")
