@@ -234,14 +234,10 @@ def _free_path(path: Path) -> Path:
 def cmd_demo(args) -> int:
     from .peers import opencv_sgbm
     from .ref.disparity import fill_holes
+    from .viz import check_figure_path
 
-    out = Path(args.out) if args.out else _free_path(Path("stereo-edu-demo.png"))
-    if out.exists():
-        raise FileExistsError(f"--out {out} exists; choose another name (the demo never replaces a file)")
-    if out.suffix.lower() not in (".png", ".pdf", ".svg", ".jpg"):
-        raise ValueError(f"--out {out}: expected a .png, .pdf, .svg or .jpg file name")
-    if not out.parent.is_dir():
-        raise FileNotFoundError(f"--out {out}: folder {out.parent} does not exist")
+    out = check_figure_path(args.out or _free_path(Path("stereo-edu-demo.png")), "--out", "the demo",
+                            (".png", ".pdf", ".svg", ".jpg"))
     s = load_sample(args.sample)
     print(f"{s.name}: {s.disp_gt.shape[1]}x{s.disp_gt.shape[0]}, max_disp {s.max_disp}, "
           f"missing estimates count as errors")
@@ -257,8 +253,7 @@ def cmd_demo(args) -> int:
         runs["census+two-stream (learned)"] = lambda: match(s.left, s.right, s.max_disp,
                                                             method="census+two-stream")
     best = BEST_CLASSICAL
-    runs["best classical"] = lambda: match(
-        s.left, s.right, s.max_disp, cost=best["cost"], method=best["method"], **best["params"])
+    runs["best classical"] = lambda: match(s.left, s.right, s.max_disp, method="best-classical")
     runs["opencv-sgbm"] = lambda: opencv_sgbm(s.left, s.right, s.max_disp)
     runs["opencv-sgbm + fill"] = lambda: fill_holes(opencv_sgbm(s.left, s.right, s.max_disp))
     rows, estimates = [], {}
@@ -361,7 +356,7 @@ def _stored_config(out):
 def cmd_compare(args) -> int:
     from .compare import compare, scoreboard
 
-    out = Path(args.out) if args.out else _free_path(Path(f"stereo-edu-compare-{Path(args.sample).name}.png"))
+    out = args.out or _free_path(Path(f"stereo-edu-compare-{Path(args.sample).name}.png"))
     result = compare(args.sample, args.methods, cost=args.cost, max_disp=args.max_disp, fill=args.fill,
                      out=out, checkpoint=args.checkpoint)
     print(f"{result['sample']}: max_disp {result['max_disp']}, missing estimates count as errors; "

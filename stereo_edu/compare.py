@@ -11,12 +11,12 @@ same from the shell.
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 from . import registry
 from .data.samples import StereoSample, load_sample
 from .metrics import evaluate
 from .pipeline import match
+from .viz import check_figure_path, plot_comparison
 
 __all__ = ["compare", "benchmark_metrics", "scoreboard"]
 
@@ -84,13 +84,14 @@ def compare(sample, methods, *, cost: str | None = None, max_disp: int | None = 
         raise ValueError(f"fill must be True or False, got {fill!r}")
     if cost is not None:
         registry.get_cost(cost)
-    figure = _check_figure_path(out)
+    figure = None if out is None else check_figure_path(out, "out", "compare")
     s = sample if isinstance(sample, StereoSample) else load_sample(sample)
     max_disp = s.max_disp if max_disp is None else max_disp
     rows, estimates = [], {}
+    classical_cost = cost or "ad"
     for method in methods:
         learned = registry.get_matcher(method) is not None
-        options = {} if learned else {"cost": cost or "ad"}
+        options = {} if learned else {"cost": classical_cost}
         if fill:
             options["fill"] = True
         if checkpoint is not None and method in ("two-stream", "census+two-stream"):
@@ -99,30 +100,15 @@ def compare(sample, methods, *, cost: str | None = None, max_disp: int | None = 
         disp = match(s.left, s.right, max_disp, method=method, **options)
         seconds = time.perf_counter() - t
         estimates[method] = disp
-        rows.append({"method": method, "cost": None if learned else cost or "ad",
+        rows.append({"method": method, "cost": None if learned else classical_cost,
                      **evaluate(disp, s.disp_gt, valid=s.valid, nonocc=s.nonocc), "seconds": seconds})
     metrics = benchmark_metrics(s.name)
     if figure is not None:
-        from .viz import plot_comparison
-
         fig = plot_comparison(s.left, s.disp_gt, estimates, max_disp, nonocc=s.nonocc, metric=metrics[0],
                               valid=s.valid)
         fig.savefig(figure, dpi=90)
     return {"sample": s.name, "max_disp": max_disp, "fill": fill, "metrics": metrics, "rows": rows,
             "estimates": estimates, "figure": figure}
-
-
-def _check_figure_path(out) -> Path | None:
-    if out is None:
-        return None
-    out = Path(out)
-    if out.suffix.lower() not in (".png", ".pdf", ".svg"):
-        raise ValueError(f"out {out}: expected a .png, .pdf or .svg file name")
-    if out.exists():
-        raise FileExistsError(f"out {out} exists; choose another name (compare never replaces a file)")
-    if not out.parent.is_dir():
-        raise FileNotFoundError(f"out {out}: folder {out.parent} does not exist")
-    return out
 
 
 def scoreboard(result: dict) -> str:

@@ -289,6 +289,7 @@ def jitter_view(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 def _real_crop(groups, cfg: TrainConfig, key) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(_seed(cfg.seed, _REAL_TAG, *key))
+    # one folder draws no folder index, so a run stored before several folders existed keeps its data
     samples = groups[rng.integers(len(groups))] if len(groups) > 1 else groups[0]
     s = samples[rng.integers(len(samples))]
     H, W = s.disp_gt.shape

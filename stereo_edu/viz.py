@@ -7,13 +7,16 @@ returned figure as it shows any other.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
 
 from ._checks import as_image, check_disp
 
-__all__ = ["colorize_disp", "error_image", "plot_panel", "plot_comparison", "ERROR_BINS"]
+__all__ = ["colorize_disp", "error_image", "plot_panel", "plot_comparison", "check_figure_path",
+           "ERROR_BINS"]
 
 #: KITTI devkit's error colours: ``(low, high, (R, G, B))`` for the normalised
 #: error ``min(|e| / 3, 20 |e| / d_gt)``, so 1 is the D1 threshold.
@@ -131,6 +134,20 @@ def plot_panel(left, disp_gt, estimates, max_disp: float, *, nonocc=None,
     for ax in axes[len(panels):]:
         ax.set_axis_off()
     return fig
+
+
+def check_figure_path(out, flag: str, who: str, suffixes=(".png", ".pdf", ".svg")) -> Path:
+    """``out`` as a Path a figure may be written to: one of ``suffixes`` (matplotlib picks the format
+    by it), an existing folder, and no file there yet (``who`` -- "the demo", "compare" -- never
+    replaces one)."""
+    out = Path(out)
+    if out.exists():
+        raise FileExistsError(f"{flag} {out} exists; choose another name ({who} never replaces a file)")
+    if out.suffix.lower() not in suffixes:
+        raise ValueError(f"{flag} {out}: expected a {', '.join(suffixes[:-1])} or {suffixes[-1]} file name")
+    if not out.parent.is_dir():
+        raise FileNotFoundError(f"{flag} {out}: folder {out.parent} does not exist")
+    return out
 
 
 def _error_colorbar(fig: Figure, ax) -> None:
