@@ -1,8 +1,8 @@
-"""The paper's Table 2 at our scale: the two streams and their ablations, trained alike, side by side.
+"""The paper's Table 3 at our scale: the two streams and their ablations, trained alike, side by side.
 
     python bench/ablation.py --out runs/ablation [--steps 1500] [--json FILE]
 
-Trains ``two-stream``, ``no-guidance``, ``no-proposals`` and ``none`` (Eq. 6's max fusion, as the
+Trains ``two-stream``, ``no-guidance``, ``no-proposals`` and ``none`` (Eq. (5)'s max fusion, as the
 paper), and ``two-stream-sum`` (the two streams with the guidance-weighted sum, ``fusion="sum"``),
 with the recipe of the shipped checkpoint (``data/checkpoints/README.md``: F = 8, G = 4, D = 64,
 64x160 synthetic crops in batches of 2, Adam 1e-3 with a cosine decay over the run, seed 0) but
@@ -27,7 +27,8 @@ VARIANTS = {"two-stream": {"aggregation": "two-stream"}, "no-guidance": {"aggreg
             "no-proposals": {"aggregation": "no-proposals"}, "none": {"aggregation": "none"},
             "two-stream-sum": {"aggregation": "two-stream", "fusion": "sum"}}
 ABLATIONS = tuple(VARIANTS)
-#: Table 2 of Yu et al. (2018), Scene Flow test set: >1 px %, >3 px %, MAE px, seconds.
+#: Table 3 of Yu et al. (2018), Scene Flow test set: >1 px %, >3 px %, MAE px, time (the paper heads
+#: that column T(ms), but its values, about 1, match the seconds of its KITTI Tables 4-5).
 PAPER = {"two-stream": (8.93, 5.62, 1.75, 1.12), "no-guidance": (12.3, 7.2, 2.15, 0.93),
          "no-proposals": (10.81, 6.8, 1.83, 0.85), "none": (13.8, 7.5, 2.71, 0.95)}
 RECIPE = dict(features=8, proposals=4, max_disp=64, crop=(64, 160), batch=2, background=0.9, optimizer="adam",

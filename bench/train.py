@@ -3,8 +3,8 @@
     python bench/train.py [--repeat N]
 
 A step is what ``stereo_edu.train`` does: forward, the L1 loss, backward and an Adam update, on a
-batch of one 128x256 pair at D = 64, for the paper's size (F = 32, G = 8) and the shipped one
-(F = 8, G = 4).  Its FLOPs are counted by ``torch.utils.flop_counter.FlopCounterMode`` over the
+batch of one 128x256 pair at D = 64, for the paper's F = 32 with our G = 8 (the paper gives no G) and
+for the shipped F = 8, G = 4.  Its FLOPs are counted by ``torch.utils.flop_counter.FlopCounterMode`` over the
 forward and backward (convolutions and matrix products; the element-wise work is left out), and
 the roofline is the forward + backward rate of a 64 -> 64, 3x3x3 conv3d in the same precision.
 """

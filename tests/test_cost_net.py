@@ -4,7 +4,7 @@ import torch
 from torch import nn
 
 from stereo_edu.nn.cost_net import CostNet, cost_net_flops
-from stereo_edu.ref.cost_net import GROUPS, MULTIPLE, cost_net, table3
+from stereo_edu.ref.cost_net import GROUPS, MULTIPLE, cost_net, table2
 
 TIGHT = dict(rtol=1e-7, atol=1e-9)
 LOOSE = dict(rtol=1e-4, atol=1e-5)
@@ -111,10 +111,10 @@ def test_gradcheck_of_a_tiny_cost_net(rng):
 # ---- architecture and arithmetic
 
 
-def test_state_dict_reads_like_table3():
+def test_state_dict_reads_like_table2():
     net = CostNet(4)
     shapes = {k: tuple(v.shape) for k, v in net.state_dict().items()}
-    for name, c_in, c_out, _, transposed in table3(4):
+    for name, c_in, c_out, _, transposed in table2(4):
         key = f"{name}.weight" if name == "layer37" else f"{name}.conv.weight"
         assert shapes[key] == ((c_in, c_out) if transposed else (c_out, c_in)) + (3, 3, 3)
     assert shapes["layer21.conv.weight"] == (8, 8, 3, 3, 3)         # GC-Net: layer 21 reads the volume

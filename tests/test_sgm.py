@@ -112,7 +112,7 @@ def test_constant_cost_stays_constant(rng, paths, impl):
 
 
 def test_zero_penalties_leave_the_cost_unchanged(rng):
-    # P1 = P2 = 0: the min in Eq. 13 is min_k L_r(p - r, k), which cancels, so every L_r = C.
+    # P1 = P2 = 0: the min in Hirschmüller's Eq. 13 is min_k L_r(p - r, k), which cancels, so every L_r = C.
     cost = rng.random((5, 7, 9))
     np.testing.assert_allclose(sgm(cost, p1=0, p2=0), cost, rtol=1e-12, atol=1e-12)
 

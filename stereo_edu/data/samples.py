@@ -226,7 +226,7 @@ def load_kitti_frame(root, frame: str | int = 0, *, max_disp: int = 192) -> Ster
     frame : str or int
         ``"000046_10"`` or ``46``.
     max_disp : int
-        Search range; 192 as in the paper.
+        Search range; 192 as in GC-Net (Yu et al. give no value).
 
     Returns
     -------

@@ -1,9 +1,9 @@
-"""The 3D encoder-decoder of Table 3 in torch: a batched, trainable twin of :mod:`stereo_edu.ref.cost_net`.
+"""The 3D encoder-decoder of Table 2 in torch: a batched, trainable twin of :mod:`stereo_edu.ref.cost_net`.
 
 :class:`CostNet` maps a half-resolution feature volume ``(B, 2F, D2, H2, W2)``
 (:func:`stereo_edu.nn.volume.feature_volume`) to the initial cost C0
 ``(B, D, H, W)`` at full resolution.  Its attributes are named after the rows of
-Table 3, so the state dict reads like the paper: ``layer21.conv.weight``,
+Table 2, so the state dict reads like the paper: ``layer21.conv.weight``,
 ``layer33.bn.running_var``, ``layer37.bias``.
 """
 
@@ -20,7 +20,7 @@ __all__ = ["CostNet", "cost_net_flops"]
 
 
 class CostNet(nn.Module):
-    """Layers 19-37 of Table 3: 3D convolutions down to 1/32 scale and transposed ones back up.
+    """Layers 19-37 of Table 2: 3D convolutions down to 1/32 scale and transposed ones back up.
 
     Parameters
     ----------
@@ -30,9 +30,9 @@ class CostNet(nn.Module):
 
     Notes
     -----
-    Yu et al. (2018), Table 3, which follows GC-Net (Kendall et al. 2017,
-    Table 1); Table 3 lists the layers but not what each reads, so the
-    wiring is GC-Net's:
+    Yu et al. (2018), Table 2, which follows GC-Net (Kendall et al. 2017,
+    their Table 1); Table 2 lists the layers and the decoder's additions but
+    not what each encoder layer reads, so the wiring is GC-Net's:
 
     - layers 19-20: ConvBN(2F, F), ConvBN(F, F) on the volume, at 1/2 scale;
     - down units: a stride-2 ConvBN (21, 24, 27, 30) that reads the previous
@@ -44,7 +44,8 @@ class CostNet(nn.Module):
     - layer 37: ``ConvTranspose3d(F, 1, 3, stride=2)`` with a bias and no BN
       or ReLU, to full resolution.
 
-    GC-Net's wiring is the one that reproduces the paper network's figures:
+    GC-Net's wiring is the one that reproduces the figures measured for the
+    paper's network in ``ANCHORS.md`` (the paper itself gives no counts):
     layer 21 reading layer 20 (F channels) would give 2.79 M parameters and
     18.1 GFLOP for layers 21-23 at 128x256, D = 64, against 2.845 M and 21.7.
 
@@ -55,7 +56,7 @@ class CostNet(nn.Module):
     References
     ----------
     L. Yu, Y. Wang, Y. Wu and Y. Jia, "Deep stereo matching with explicit cost
-    aggregation sub-architecture", AAAI 2018, Table 3.  A. Kendall et al.,
+    aggregation sub-architecture", AAAI 2018, Table 2.  A. Kendall et al.,
     "End-to-end learning of geometry and context for deep stereo
     regression", ICCV 2017.
 

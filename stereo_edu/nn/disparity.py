@@ -33,7 +33,7 @@ def soft_argmin(cost: torch.Tensor, *, temperature: float = 1.0) -> torch.Tensor
 
     Notes
     -----
-    Twin of :func:`stereo_edu.ref.disparity.soft_argmin`.  Eq. (3) of Yu et al.
+    Twin of :func:`stereo_edu.ref.disparity.soft_argmin`.  Eq. (6) of Yu et al.
     (2018), after Kendall et al. (2017):
     ``D(b, y, x) = sum_d d * softmax_d(-C(b, d, y, x) / T)``; ``torch.softmax``
     subtracts the largest logit, so no ``exp`` overflows.
@@ -111,8 +111,9 @@ def disparity_loss(disp: torch.Tensor, disp_gt: torch.Tensor, max_disp: int) -> 
 
     Notes
     -----
-    Eq. 4 of Yu et al. (2018), ``L = sum_n |d_n - d_n^gt|``, averaged instead of
-    summed: dividing by the number of valid pixels makes the loss, and so the
+    Eq. (7) of Yu et al. (2018) sums the L1 error over the pixels,
+    ``Loss = sum_h sum_w |D_a(h, w) - D_g(h, w)|``; the mean is our choice:
+    dividing by the number of valid pixels makes the loss, and so the
     learning rate, independent of the crop size and of how much ground truth it
     holds.  Invalid pixels are masked with ``torch.where`` before the
     subtraction, so a NaN in ``disp_gt`` sends no NaN into the gradient.
@@ -120,7 +121,7 @@ def disparity_loss(disp: torch.Tensor, disp_gt: torch.Tensor, max_disp: int) -> 
     References
     ----------
     L. Yu, Y. Wang, Y. Wu and Y. Jia, "Deep stereo matching with explicit cost
-    aggregation sub-architecture", AAAI 2018, Eq. 4.
+    aggregation sub-architecture", AAAI 2018, Eq. (7).
 
     Examples
     --------

@@ -21,7 +21,7 @@ __all__ = ["ConvBN", "DeconvBN", "ResidualBlock", "FeatureExtractor", "N_BLOCKS"
 
 
 class ConvBN(nn.Module):
-    """Convolution, batch norm and (optionally) ReLU: one layer of Tables 1 and 3.
+    """Convolution, batch norm and (optionally) ReLU: one layer of Tables 1 and 2.
 
     Parameters
     ----------
@@ -84,7 +84,7 @@ class DeconvBN(nn.Module):
 
     Notes
     -----
-    The up-sampling unit of Table 3 (layers 33-36): ``ConvTranspose3d(in_ch,
+    The up-sampling unit of Table 2 (layers 33-36): ``ConvTranspose3d(in_ch,
     out_ch, 3, stride=2, padding=1, output_padding=1, bias=False)``, which maps
     ``(B, in_ch, D, H, W)`` to ``(B, out_ch, 2D, 2H, 2W)``, then ``BatchNorm3d``.
     The weight has torch's transposed layout ``(in_ch, out_ch, 3, 3, 3)``;
@@ -161,7 +161,7 @@ class FeatureExtractor(nn.Module):
 
     Table 1 prints "stride 2" for layers 2-18, yet gives their output as
     ``1/2 H x 1/2 W``, the size after layer 1: a stride of 2 there would halve
-    the map eight more times.  We use stride 1 for layers 2-18.
+    the map seventeen more times.  We use stride 1 for layers 2-18.
 
     The input is shifted by -0.5 to [-0.5, 0.5], so that the zero padding of
     the stem reads as mid-grey rather than black; nothing else is normalised.

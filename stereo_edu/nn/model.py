@@ -2,9 +2,9 @@
 
 ``StereoNet(config)`` maps a rectified pair ``(B, 3, H, W)`` in [0, 1] to a
 disparity ``(B, H, W)``: Siamese features (Table 1), the feature volume
-(Eq. 1), the 3D encoder-decoder (Table 3) to the initial cost C0, an
+(Eq. (1)), the 3D encoder-decoder (Table 2) to the initial cost C0, an
 aggregation (the two-stream network of Algorithm 1, one of its ablations, none,
-or a classical filter), and soft-argmin (Eq. 3).  With ``config.cost`` ``"ad"``
+or a classical filter), and soft-argmin (Eq. (6)).  With ``config.cost`` ``"ad"``
 or ``"census"`` a classical cost (:mod:`stereo_edu.nn.cost`) times one learned
 scale replaces the features and the 3D network, so that only the aggregation
 is learned on top of it.  :class:`ModelConfig` lives
@@ -48,8 +48,9 @@ class StereoNet(nn.Module):
     Parameters
     ----------
     config : ModelConfig, optional
-        Sizes, cost and aggregation; None gives the paper's network (F = 32, G = 8,
-        D = 192, learned cost, two-stream).
+        Sizes, cost and aggregation; None gives the paper's network at our
+        defaults: F = 32 (the paper's), G = 8 and D = 192 (the paper gives
+        neither: G is our choice, 192 GC-Net's range), learned cost, two-stream.
 
     Notes
     -----
@@ -59,7 +60,7 @@ class StereoNet(nn.Module):
     two-stream modes, ``aggregation``
     (:class:`~stereo_edu.nn.two_stream.TwoStream`); ``aggregation`` is None
     for ``"none"``, ``"box"`` and ``"guided"``, which have no learned
-    aggregation.  The paper's size has 2,849,585 parameters: 160,192 in the
+    aggregation.  At the default sizes it has 2,849,585 parameters: 160,192 in the
     features, 2,685,217 in the 3D network and 4,176 in the two streams.
 
     With a classical cost (``config.cost`` ``"ad"`` or ``"census"``)
@@ -85,7 +86,7 @@ class StereoNet(nn.Module):
     References
     ----------
     L. Yu, Y. Wang, Y. Wu and Y. Jia, "Deep stereo matching with explicit cost
-    aggregation sub-architecture", AAAI 2018, Fig. 2, Tables 1 and 3, Algorithm 1, Eq. 3.
+    aggregation sub-architecture", AAAI 2018, Fig. 2, Tables 1 and 2, Algorithm 1, Eq. (6).
 
     Examples
     --------

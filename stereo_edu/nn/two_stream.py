@@ -3,7 +3,7 @@
 A proposal stream turns the matching cost ``C0 (B, D, H, W)`` into G
 aggregation proposals ``(B, G, D, H, W)``; a guidance stream turns the left
 image into G per-pixel weights ``(B, G, H, W)`` that sum to 1 over G; the fusion
-keeps, at each cost cell, the largest weighted proposal (Algorithm 1, Eq. 5-6),
+keeps, at each cost cell, the largest weighted proposal (Algorithm 1, Eqs. (4)-(5)),
 or, with ``fusion="sum"``, their guidance-weighted sum.
 The NumPy twin is :mod:`stereo_edu.ref.two_stream`, fed with the state dict of
 :class:`TwoStream`.  Outputs follow the input's dtype and device.
@@ -39,14 +39,14 @@ class ProposalStream(nn.Module):
     Parameters
     ----------
     proposals : int
-        Number G of aggregation proposals (8 in the paper's experiments); >= 1.
+        Number G of aggregation proposals (8 by default, our choice: the paper gives no value); >= 1.
 
     Notes
     -----
     ``conv_d``: Conv3d(1, G, (3, 1, 1)) along D; ``conv_h``: Conv3d(G, G, (1, 3, 1))
     along H; ``conv_w``: Conv3d(G, G, (1, 1, 3)) along W; ``conv_g``: Conv3d(G, G, 1)
     across the proposals; each with a bias, zero ("same") padding, and no batch
-    norm or ReLU between them.  Algorithm 1 and Eq. 5 of the paper describe each
+    norm or ReLU between them.  Algorithm 1 and Eq. (4) of the paper describe each
     step as a convolution of the cost, so each proposal is a learned linear
     aggregation filter of ``C0``, separable along D, H and W; the nonlinearity
     of the stream is the max selection of the fusion (:func:`fuse`).  Leaving
@@ -169,8 +169,8 @@ class GuidanceStream(nn.Module):
         """The guidance before the softmax, ``(B, G, H, W)``: what shows the image's structure.
 
         The softmax output sums to 1 over G, so its mean over G is ``1 / G`` at every pixel;
-        the paper's Fig. 4 ("averaging the output of the guidance stream along G") can only
-        show structure if it averages these scores.
+        the paper's Fig. 4 ("averaging the output of the guidance stream along the dimension G")
+        can only show structure if it averages these scores.
         """
         check_image(image)
         x = image - 0.5
@@ -199,7 +199,7 @@ def fuse(proposals: torch.Tensor, guidance: torch.Tensor, fusion: str = "max") -
     guidance : (B, G, H, W) float tensor
         Weights over G (a softmax in :class:`GuidanceStream`).
     fusion : {"max", "sum"}
-        ``"max"``: the largest guided proposal, Eq. 6 as the paper writes it;
+        ``"max"``: the largest guided proposal, Eq. (5) as the paper writes it;
         ``"sum"``: the guidance-weighted sum of the proposals.
 
     Returns
@@ -211,7 +211,7 @@ def fuse(proposals: torch.Tensor, guidance: torch.Tensor, fusion: str = "max") -
     Notes
     -----
     **The max, as written.**  The max picks the largest weighted cost, and the
-    paper then applies soft-argmin to ``-C_a`` (Eq. 3, lower is better), so on
+    paper then applies soft-argmin to ``-C_a`` (Eq. (6), lower is better), so on
     a fixed cost the max would pick the worst-looking proposal; with learned
     proposals the network can absorb the sign (a proposal can be ``-C0``).  Two
     more things follow from multiplying by weights in (0, 1) before a max: a
@@ -268,7 +268,7 @@ class TwoStream(nn.Module):
     width : int
         Hidden channels of the guidance stream; >= 1.
     mode : {"two-stream", "no-guidance", "no-proposals"}
-        The full model or one of the ablations of Table 4.
+        The full model or one of the ablations of Table 3 (Scene Flow).
     fusion : {"max", "sum"}
         How the guidance selects among the proposals (:func:`fuse`).
 
@@ -286,7 +286,7 @@ class TwoStream(nn.Module):
 
     References
     ----------
-    L. Yu et al., AAAI 2018, Sec. "Cost Aggregation", Algorithm 1, Eq. 5-6.
+    L. Yu et al., AAAI 2018, Sec. "Cost Aggregation", Algorithm 1, Eqs. (4)-(5).
 
     Examples
     --------

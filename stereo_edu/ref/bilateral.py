@@ -214,10 +214,10 @@ def bilateral(cost: np.ndarray, left: np.ndarray, right: np.ndarray | None = Non
     the right image.  Window pixels outside the image weigh 0.  Where
     ``x - d < 0`` there is no ``p_d``: the right weight is 1, so the left
     weights alone decide, and the centre ``q = p`` (weight 1) keeps the
-    denominator >= 1.  The paper's 35 x 35 window used ``gamma_c = 5``,
+    denominator >= 1.  Yoon and Kweon's 35 x 35 window used ``gamma_c = 5``,
     ``gamma_s = 17.5``; the defaults were tuned for the 17 x 17 window on the
     Motorcycle pair with AD (winner-take-all bad-2: 20.6 %, against 25.7 %
-    with the paper's values; ``gamma_s`` above 30 barely matters there).
+    with their values; ``gamma_s`` above 30 barely matters there).
 
     ``impl="tiled"`` gives the same sums in another order, 4-5x faster than
     ``"plain"`` on the Motorcycle volume (D = 64, radius 8); the comment above

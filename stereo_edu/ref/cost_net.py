@@ -1,4 +1,4 @@
-"""The 3D encoder-decoder of Table 3 in NumPy: from a feature volume to the initial cost C0.
+"""The 3D encoder-decoder of Table 2 in NumPy: from a feature volume to the initial cost C0.
 
 Step A3 of Yu et al. (2018), after GC-Net (Kendall et al. 2017): layers 19-37
 turn the half-resolution feature volume ``(2F, D/2, H/2, W/2)`` of
@@ -19,22 +19,24 @@ import numpy as np
 from .._checks import _describe, check_positive_int
 from .layers import conv_bn_relu, conv_transpose3d, deconv_bn_relu
 
-__all__ = ["MULTIPLE", "GROUPS", "table3", "cost_net", "cost_net_flops"]
+__all__ = ["MULTIPLE", "GROUPS", "table2", "cost_net", "cost_net_flops"]
 
 #: The encoder halves every axis four times (layers 21, 24, 27, 30) and the decoder doubles it back,
 #: so each axis of the half-resolution volume is padded to a multiple of 2^4.
 MULTIPLE = 16
 
-#: The layer groups that :func:`cost_net_flops` reports, by their indices in Table 3.
+#: The layer groups that :func:`cost_net_flops` reports, by their indices in the paper's Table 2.
 GROUPS = {"19-20": range(19, 21), "21-23": range(21, 24), "24-32": range(24, 33), "33-37": range(33, 38)}
 
 
 def _check_features(features) -> int:
-    return check_positive_int(features, "features", " (F of Table 3, 32 in the paper)")
+    return check_positive_int(features, "features", " (F of Table 2, 32 in the paper)")
 
 
-def table3(features: int = 32) -> tuple[tuple[str, int, int, int, bool], ...]:
+def table2(features: int = 32) -> tuple[tuple[str, int, int, int, bool], ...]:
     """Layers 19-37 as ``(name, in_channels, out_channels, level, transposed)``.
+
+    The layers of the paper's Table 2 (its cost computation).
 
     ``level`` is ``log2`` of the downscale, relative to the half-resolution
     volume, of the coarser of the layer's input and output grids: a stride-2
@@ -42,7 +44,7 @@ def table3(features: int = 32) -> tuple[tuple[str, int, int, int, bool], ...]:
 
     Examples
     --------
-    >>> table3(32)[2]                 # layer 21 reads the volume (2F channels), as in GC-Net
+    >>> table2(32)[2]                 # layer 21 reads the volume (2F channels), as in GC-Net
     ('layer21', 64, 64, 1, False)
     """
     c = _check_features(features)
@@ -77,7 +79,7 @@ def _check_size(size, half: tuple[int, int, int]) -> tuple[int, int, int]:
                          f"(D2, H2, W2) = {tuple(half)}: {ranges}; got {size!r}")
     if size[0] % 2:
         raise ValueError(f"max_disp (size[0]) must be even, got {size[0]}: the half-resolution volume holds "
-                         f"max_disp / 2 disparities (Table 3)")
+                         f"max_disp / 2 disparities (the paper's Table 2)")
     return tuple(int(s) for s in size)
 
 
@@ -103,7 +105,7 @@ def _check_volume(volume, features: int) -> np.ndarray:
 
 def cost_net(params: dict[str, np.ndarray], volume: np.ndarray, *,
              size: tuple[int, int, int] | None = None) -> np.ndarray:
-    """Layers 19-37 of Table 3: the initial cost C0 from a half-resolution feature volume.
+    """Layers 19-37 of Table 2: the initial cost C0 from a half-resolution feature volume.
 
     Parameters
     ----------
@@ -124,7 +126,7 @@ def cost_net(params: dict[str, np.ndarray], volume: np.ndarray, *,
 
     Notes
     -----
-    Table 3 with GC-Net's wiring (Kendall et al. 2017, Table 1), batch norm
+    Table 2 with GC-Net's wiring (Kendall et al. 2017, their Table 1), batch norm
     at inference (running statistics).  Layers 19-20 run at 1/2 scale; each
     down unit is a stride-2 layer (21, 24, 27, 30) that reads the previous
     unit's stride-2 layer, layer 21 the volume itself, and two stride-1 layers
@@ -141,14 +143,14 @@ def cost_net(params: dict[str, np.ndarray], volume: np.ndarray, *,
     References
     ----------
     L. Yu, Y. Wang, Y. Wu and Y. Jia, "Deep stereo matching with explicit cost
-    aggregation sub-architecture", AAAI 2018, Sec. A3, Table 3.  A. Kendall et
+    aggregation sub-architecture", AAAI 2018, Sec. A3, Table 2.  A. Kendall et
     al., "End-to-end learning of geometry and context for deep stereo
     regression", ICCV 2017.
 
     Examples
     --------
     >>> params = {}
-    >>> for name, c_in, c_out, _, up in table3(1):
+    >>> for name, c_in, c_out, _, up in table2(1):
     ...     params[f"{name}.weight" if name == "layer37" else f"{name}.conv.weight"] = (
     ...         np.zeros((c_in, c_out, 3, 3, 3)) if up else np.zeros((c_out, c_in, 3, 3, 3)))
     ...     params.update({f"{name}.bn.{k}": np.full(c_out, v) for k, v in
@@ -190,7 +192,7 @@ def cost_net_flops(features: int, max_disp: int, H: int, W: int) -> dict[str, in
     Parameters
     ----------
     features : int
-        F of Table 3.
+        F of Table 2.
     max_disp, H, W : int
         The full-resolution cost size ``(D, H, W)``; the volume is
         ``ceil(n / 2)`` on each axis, padded up to a multiple of 16.
@@ -208,14 +210,15 @@ def cost_net_flops(features: int, max_disp: int, H: int, W: int) -> dict[str, in
     input).  Batch norm, ReLU, the additions and biases are left out (under
     0.5 % here).  At 128x256, D = 64, F = 32 this gives 43.5, 21.7, 3.2 and
     5.1 GFLOP, 73.55 in all; with the 2D features of both views (5.2) the 78.8
-    GFLOP of the paper's network without its two streams.
+    GFLOP we count for the paper's network without its two streams (the paper
+    gives no FLOP count).
 
     Examples
     --------
     >>> {k: round(v / 1e9, 1) for k, v in cost_net_flops(32, 64, 128, 256).items()}
     {'19-20': 43.5, '21-23': 21.7, '24-32': 3.2, '33-37': 5.1, 'total': 73.6}
     """
-    layers = table3(features)
+    layers = table2(features)
     for name, n in (("max_disp", max_disp), ("H", H), ("W", W)):
         if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
             raise ValueError(f"{name} must be a positive integer, got {n!r}")

@@ -61,7 +61,7 @@ def cross_arms(image: np.ndarray, *, tau: float = 20 / 255, arm: int = 17, two_t
     image : (H, W) or (H, W, C) ndarray
         uint8 or float in [0, 1].
     tau : float
-        Colour threshold on the [0, 1] scale (the paper's 20 on 0..255 is 20/255).
+        Colour threshold on the [0, 1] scale (Zhang et al.'s 20 on 0..255 is 20/255).
     arm : int
         Longest arm, in pixels (Zhang's L); with ``two_thresholds``, Mei's L2.
     two_thresholds : bool

@@ -80,7 +80,7 @@ def soft_argmin(cost: np.ndarray, *, temperature: float = 1.0) -> np.ndarray:
 
     Notes
     -----
-    Eq. (3) of Yu et al. (2018), after Kendall et al. (2017):
+    Eq. (6) of Yu et al. (2018), after Kendall et al. (2017):
     ``D(y, x) = sum_d d * softmax_d(-C(d, y, x) / T)``.  The largest exponent is
     subtracted first, so no ``exp`` overflows.  The expectation is biased where the
     distribution has two modes: two equal minima at ``d1`` and ``d2`` give their
@@ -346,9 +346,9 @@ def disparity_loss(disp: np.ndarray, disp_gt: np.ndarray, max_disp: int) -> floa
 
     Notes
     -----
-    Twin of :func:`stereo_edu.nn.disparity.disparity_loss`: Eq. 4 of Yu et al.
-    (2018), ``L = sum_n |d_n - d_n^gt|``, averaged over the valid pixels instead
-    of summed, so that its scale does not depend on the crop size.
+    Twin of :func:`stereo_edu.nn.disparity.disparity_loss`.  Eq. (7) of Yu et al.
+    (2018) sums ``|D_a(h, w) - D_g(h, w)|`` over the pixels; we average it over the
+    valid pixels instead (our choice), so that its scale does not depend on the crop size.
 
     Examples
     --------
@@ -393,7 +393,8 @@ def likelihood_loss(cost: np.ndarray, disp_gt: np.ndarray, max_disp: int) -> flo
 
     Notes
     -----
-    The paper trains on the L1 error of the soft-argmin (Eq. (7), :func:`disparity_loss`).
+    The paper trains on the L1 error of the soft-argmin (Eq. (7), a sum over the pixels;
+    :func:`disparity_loss` takes its mean).
     That loss is satisfied by any distribution whose *mean* is right -- two peaks either side
     of the truth will do -- which is what a disparity read over all D needs.  A disparity
     read at the best peak (:func:`local_soft_argmin`, winner-take-all) needs the best peak

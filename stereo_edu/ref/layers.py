@@ -165,7 +165,7 @@ def conv3d(x: np.ndarray, weight: np.ndarray, bias: np.ndarray | None = None, *,
 
     Notes
     -----
-    Layers 19-32 of Table 3 and the proposal stream.  The offsets' products
+    Layers 19-32 of Table 2 and the proposal stream.  The offsets' products
     run on chunks of output planes (:data:`CHUNK_BYTES` of gathered input), so
     the gathered columns stay in cache.  2 CPU cores, float32, 32 -> 32
     channels, 3x3x3: 19-26 ms on (32, 16, 32, 64), where torch's kernel is slow
@@ -204,7 +204,7 @@ def conv_transpose3d(x: np.ndarray, weight: np.ndarray, bias: np.ndarray | None 
 
     Notes
     -----
-    The up-sampling layers 33-37 of Table 3.  The adjoint of :func:`conv3d`:
+    The up-sampling layers 33-37 of Table 2.  The adjoint of :func:`conv3d`:
     each input voxel ``i`` scatters ``weight[:, :, u]^T x[:, i]`` to the output
     position ``s i + u - p``.  The loop runs over the kernel offsets ``u``,
     one ``(O, C) @ (C, D H W)`` product and one strided add each.
@@ -338,7 +338,7 @@ def conv_bn_relu(params: dict[str, np.ndarray], prefix: str, x: np.ndarray, *,
 
     Notes
     -----
-    Every layer of Tables 1 and 3 but the last of each is such a unit.
+    Every layer of Tables 1 and 2 but the last of each is such a unit.
 
     Examples
     --------
@@ -377,7 +377,7 @@ def deconv_bn_relu(params: dict[str, np.ndarray], prefix: str, x: np.ndarray, *,
 
     Notes
     -----
-    The up-sampling units, layers 33-36 of Table 3.
+    The up-sampling units, layers 33-36 of Table 2.
 
     Examples
     --------

@@ -5,8 +5,8 @@ plain Python so that this module, like all of :mod:`stereo_edu.ref`, never
 imports torch (:mod:`stereo_edu.nn.model` re-exports it beside
 :class:`~stereo_edu.nn.model.StereoNet`).  :func:`forward` runs a trained
 ``StereoNet`` from its state dict as NumPy arrays on one pair ``(H, W, 3)``:
-features (Table 1), feature volume (Eq. 1), 3D encoder-decoder (Table 3),
-aggregation (Algorithm 1, or a classical filter), soft-argmin (Eq. 3).  With
+features (Table 1), feature volume (Eq. (1)), 3D encoder-decoder (Table 2),
+aggregation (Algorithm 1, or a classical filter), soft-argmin (Eq. (6)).  With
 ``cost="ad"`` or ``"census"`` a classical matching cost replaces the first
 three steps, so that only the aggregation is learned on top of it.
 """
@@ -34,7 +34,7 @@ from .windows import WINDOWS, parse_windows, window_stream
 __all__ = ["AGGREGATIONS", "COSTS", "FUSIONS", "INITIAL_COST_SCALE", "PROPOSAL_STREAMS", "TWO_STREAM_MODES",
            "ModelConfig", "forward", "sub_params"]
 
-#: What follows the initial cost C0: the learned aggregation and its ablations (Table 4), none, or a
+#: What follows the initial cost C0: the learned aggregation and its ablations (Table 3), none, or a
 #: classical filter of C0.
 AGGREGATIONS = ("two-stream", "none", "no-guidance", "no-proposals", "box", "guided")
 
@@ -63,14 +63,14 @@ class ModelConfig:
     Parameters
     ----------
     features : int
-        F, channels of the 2D features (Table 1); the 3D network has 2F and 4F (Table 3).
+        F, channels of the 2D features (Table 1); the 3D network has 2F and 4F (Table 2).
     proposals : int
         G, the number of aggregation proposals and guidance channels (Algorithm 1).
     max_disp : int
         D, disparities ``0 .. D - 1`` at full resolution; even for ``cost="learned"``,
-        since the half-resolution feature volume holds ``D / 2`` of them (192 in
-        the paper); any D >= 1 for a classical cost, which is computed at full
-        resolution.
+        since the half-resolution feature volume holds ``D / 2`` of them (192 by
+        default, GC-Net's range; the paper gives no value); any D >= 1 for a
+        classical cost, which is computed at full resolution.
     aggregation : str
         One of :data:`AGGREGATIONS`: ``"two-stream"`` (the paper's model),
         ``"no-guidance"`` / ``"no-proposals"`` (its ablations), ``"none"``
@@ -95,7 +95,7 @@ class ModelConfig:
         Window radius of the census transform for ``cost="census"``: 3, a
         7 x 7 window (48 bits), the default of :func:`stereo_edu.ref.cost.census`.
     fusion : str
-        One of :data:`FUSIONS`, for the two-stream modes: ``"max"``, Eq. 6 of
+        One of :data:`FUSIONS`, for the two-stream modes: ``"max"``, Eq. (5) of
         the paper as written, or ``"sum"``, the guidance-weighted sum of the
         proposals (:func:`stereo_edu.nn.two_stream.fuse` says why).  With
         ``"sum"`` the proposal stream starts as the identity, so the network
@@ -175,8 +175,10 @@ class ModelConfig:
     def __post_init__(self):
         checked = {
             "features": check_positive_int(self.features, "features", " (F = 32 in the paper)"),
-            "proposals": check_positive_int(self.proposals, "proposals", " (G = 8 in the paper)"),
-            "max_disp": check_positive_int(self.max_disp, "max_disp", " (192 in the paper)"),
+            "proposals": check_positive_int(self.proposals, "proposals",
+                                            " (G = 8 by default; the paper gives no G)"),
+            "max_disp": check_positive_int(self.max_disp, "max_disp",
+                                           " (192 by default, as in GC-Net; the paper gives no value)"),
             "guidance_width": check_positive_int(self.guidance_width, "guidance_width"),
             "box_radius": check_positive_int(self.box_radius, "box_radius"),
             "guided_radius": check_positive_int(self.guided_radius, "guided_radius"),
@@ -309,10 +311,10 @@ def forward(params: dict[str, np.ndarray], config, left: np.ndarray, right: np.n
     -----
     Batch norm in inference mode (running statistics), as the torch model in
     ``eval()``.  The steps: features of both views with the same weights
-    (Table 1), ``feature_volume(feat_left, feat_right, max_disp / 2)`` (Eq. 1,
+    (Table 1), ``feature_volume(feat_left, feat_right, max_disp / 2)`` (Eq. (1),
     zeros where ``x - d < 0``), ``C0 = cost_net(volume)`` at full size
-    (Table 3), the aggregation of ``config`` (Algorithm 1, Eq. 6, or a box /
-    guided filter), ``disp = soft_argmin(C_a)`` (Eq. 3).
+    (Table 2), the aggregation of ``config`` (Algorithm 1, Eq. (5), or a box /
+    guided filter), ``disp = soft_argmin(C_a)`` (Eq. (6)).
 
     With ``config.cost`` ``"ad"`` or ``"census"`` the first three steps are
     ``C0 = exp(log_scale) * cost(left, right, max_disp)``, the cost of
@@ -337,8 +339,8 @@ def forward(params: dict[str, np.ndarray], config, left: np.ndarray, right: np.n
     ...           for i in range(8) for j in (1, 2)] for k, v in bn.items()})
     >>> p.update({f"features.blocks.{i}.unit{j}.conv.weight": np.zeros((1, 1, 3, 3))
     ...           for i in range(8) for j in (1, 2)})
-    >>> from stereo_edu.ref.cost_net import table3
-    >>> for name, c_in, c_out, _, up in table3(1):
+    >>> from stereo_edu.ref.cost_net import table2
+    >>> for name, c_in, c_out, _, up in table2(1):
     ...     key = f"cost_net.{name}.weight" if name == "layer37" else f"cost_net.{name}.conv.weight"
     ...     p[key] = np.zeros((c_in, c_out, 3, 3, 3) if up else (c_out, c_in, 3, 3, 3))
     ...     p.update({f"cost_net.{name}.bn.{k}": np.full(c_out, v) for k, v in bn.items()})

@@ -75,7 +75,7 @@ def _p2_maps(left, dirs, p1: float, p2: float, H: int, W: int) -> dict:
 
 
 def _step_plain(prev: np.ndarray, cost: np.ndarray, p1: float, p2) -> np.ndarray:
-    """Eq. 13 for one line: ``prev`` is L_r(p - r, .) and ``cost`` C(p, .), both (D, N)."""
+    """Hirschmüller's Eq. 13 for one line: ``prev`` is L_r(p - r, .) and ``cost`` C(p, .), both (D, N)."""
     m = prev.min(axis=0)                                            # (N,) min_k L_r(p - r, k)
     lower = np.full_like(prev, np.inf)
     lower[1:] = prev[:-1] + p1                                      # from d - 1
@@ -195,8 +195,8 @@ def sgm(cost: np.ndarray, left: np.ndarray | None = None, right: np.ndarray | No
         L_r(p, d) = C(p, d) + min(L_r(p - r, d), L_r(p - r, d - 1) + P1, L_r(p - r, d + 1) + P1,
                                   min_i L_r(p - r, i) + P2) - min_k L_r(p - r, k)
 
-    with ``L_r(p, d) = C(p, d)`` where ``p - r`` lies outside the image.  The paper
-    sums the paths (Eq. 14); dividing the sum by the number of paths instead keeps
+    with ``L_r(p, d) = C(p, d)`` where ``p - r`` lies outside the image.  Hirschmüller
+    sums the paths (his Eq. 14); dividing the sum by the number of paths instead keeps
     the scale of the cost, so that a constant cost ``c`` stays ``c`` (each ``L_r`` is
     then ``c``) and P1, P2 mean the same for 4 and 8 paths.  Subtracting the minimum
     bounds ``L_r`` by ``max C + P2`` without moving its argmin.  With

@@ -16,10 +16,10 @@ from .layers import conv2d, conv3d, relu
 
 __all__ = ["MODES", "FUSIONS", "proposals", "guidance", "fuse", "two_stream"]
 
-#: The full model and the two ablations of the paper's Table 4.
+#: The full model and the two ablations of the paper's Table 3 (Scene Flow).
 MODES = ("two-stream", "no-guidance", "no-proposals")
 
-#: How the guidance selects among the proposals: ``"max"``, Eq. 6 as the paper writes it
+#: How the guidance selects among the proposals: ``"max"``, Eq. (5) as the paper writes it
 #: (``max_g P_g * G_g``), or ``"sum"``, the guidance-weighted mixture ``sum_g P_g * G_g``.
 FUSIONS = ("max", "sum")
 
@@ -86,7 +86,7 @@ def proposals(params: dict[str, np.ndarray], cost: np.ndarray, *, prefix: str = 
     -----
     Twin of :class:`stereo_edu.nn.two_stream.ProposalStream`: four convolutions
     with bias, along D, H, W and across G, zero "same" padding, no batch norm
-    and no ReLU (Eq. 5 of the paper).
+    and no ReLU (the paper's Eq. (4) writes each step as a convolution of the cost).
 
     Examples
     --------
@@ -164,7 +164,7 @@ def fuse(proposals: np.ndarray, guidance: np.ndarray, fusion: str = "max") -> np
     proposals : (G, D, H, W) float ndarray
     guidance : (G, H, W) float ndarray
     fusion : {"max", "sum"}
-        ``"max"``: the largest guided proposal, Eq. 6 as written; ``"sum"``: the
+        ``"max"``: the largest guided proposal, Eq. (5) as written; ``"sum"``: the
         guidance-weighted sum of the proposals.
 
     Returns
@@ -222,7 +222,7 @@ def two_stream(params: dict[str, np.ndarray], cost: np.ndarray, image: np.ndarra
 
     Notes
     -----
-    ``"two-stream"``: ``fuse(proposals(C0), guidance(I), fusion)`` (Eq. 6);
+    ``"two-stream"``: ``fuse(proposals(C0), guidance(I), fusion)`` (Eq. (5));
     ``"no-guidance"``: ``max_g P_g`` (``"max"``) or ``mean_g P_g`` (``"sum"``,
     the uniform guidance); ``"no-proposals"``: ``fuse`` of G copies of ``C0``.
 

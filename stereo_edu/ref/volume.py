@@ -4,7 +4,7 @@ Step A2 of Yu et al. (2018): from two feature maps ``(C, H, W)`` (the Siamese
 features of Table 1, at half resolution) to a volume ``(2C, D, H, W)`` whose
 slice ``d`` stacks each left feature with the right feature ``d`` pixels to
 its left, the pixel it would match at disparity ``d``.  The 3D network of
-Table 3 (:mod:`stereo_edu.ref.cost_net`) turns the volume into a cost.
+Table 2 (:mod:`stereo_edu.ref.cost_net`) turns the volume into a cost.
 """
 
 from __future__ import annotations
@@ -59,10 +59,11 @@ def feature_volume(feat_left: np.ndarray, feat_right: np.ndarray, max_disp: int,
 
     Notes
     -----
-    Eq. (1) of the paper writes ``F(d, h, w) = B(h, w) ⊕ S(d, h, (w + d) mod W)``,
-    ``B`` the base (left) features, ``S`` the shifted (right) ones and ``⊕`` the
-    concatenation along channels.  Three readings differ only where ``x - d < 0``
-    or in the sign of the shift:
+    Eq. (1) of the paper writes ``F(d, h, w) = B(h, w) ⊕ S(d, h, (w + d) mod W)``
+    (it prints ``mod w``, which can only be the width W), ``B`` the base (left)
+    features, ``S`` the shifted (right) ones and ``⊕`` the concatenation along
+    channels.  Three readings differ only where ``x - d < 0`` or in the sign of
+    the shift:
 
     - ``wrap=False`` (GC-Net's convention, Kendall et al. 2017): slice ``d``
       pairs ``left[x]`` with ``right[x - d]``, the match for our disparity sign
