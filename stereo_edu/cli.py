@@ -1,4 +1,4 @@
-"""The ``stereo-edu`` command: match, eval, compare, demo, download, train, list.
+"""The ``stereo-edu`` command: match, eval, compare, demo, download, train, interpolate, list.
 
 Bad arguments and unreadable files end with exit status 2 and one line on
 stderr, never a traceback.
@@ -345,6 +345,15 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_interpolate(args) -> int:
+    from .train import interpolate
+
+    result = interpolate(args.parent, args.child, args.alpha, args.out, force=args.force,
+                         progress=not args.quiet)
+    print(f"alpha {result['alpha']:g} (the lowest held-out synthetic EPE): {result['path']}")
+    return 0
+
+
 def _stored_config(out):
     from .nn.model import load_checkpoint
     from .train import CHECKPOINT, TrainConfig
@@ -455,12 +464,13 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--batch", type=int, help="pairs per step (per process); default 2")
     t.add_argument("--crop", type=_size, metavar="HxW", help="training pair size; default 64x160")
     t.add_argument("--features", type=int, help="F; default 8 (the paper: 32)")
-    t.add_argument("--proposals", type=int, help="G; default 4 (the paper: 8)")
-    t.add_argument("--max-disp", type=int, help="default 64 (the paper: 192)")
+    t.add_argument("--proposals", type=int, help="G; default 4 (ModelConfig: 8; the paper gives no G)")
+    t.add_argument("--max-disp", type=int,
+                   help="default 64 (ModelConfig: 192, as in GC-Net; the paper gives none)")
     t.add_argument("--aggregation", help="two-stream, no-guidance, no-proposals, none, box, guided")
     t.add_argument("--guidance-width", type=int)
     t.add_argument("--fusion", choices=("max", "sum"),
-                   help="two-stream fusion: max (default, Eq. 6 as written) or sum (guidance-weighted)")
+                   help="two-stream fusion: max (default, Eq. (5) as written) or sum (guidance-weighted)")
     t.add_argument("--cost", help="learned (default: the paper's network), or census / ad: the aggregation "
                                   "alone on a classical cost volume")
     t.add_argument("--proposal-stream", choices=("paper", "windows"),
@@ -497,6 +507,19 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--device", help="cpu (default), cuda, cuda:1, ...")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(run=cmd_train)
+
+    ip = sub.add_parser("interpolate", help="blend a network with its fine-tuned copy, weight by weight",
+                        description="Write (1 - alpha) * PARENT + alpha * CHILD, weight by weight, for the "
+                                    "alpha of --alpha with the lowest EPE on the held-out synthetic pairs "
+                                    "(WiSE-FT, Wortsman et al. 2022).")
+    ip.add_argument("parent", help="checkpoint the child was fine-tuned from (train --init)")
+    ip.add_argument("child", help="the fine-tuned checkpoint")
+    ip.add_argument("--alpha", type=float, nargs="+", required=True, metavar="A",
+                    help="weights of the child to try, each in [0, 1]")
+    ip.add_argument("-o", "--out", required=True, help="checkpoint to write (never PARENT or CHILD)")
+    ip.add_argument("--force", action="store_true", help="replace --out if it exists")
+    ip.add_argument("--quiet", action="store_true", help="no line per alpha")
+    ip.set_defaults(run=cmd_interpolate)
 
     ls = sub.add_parser("list", help="the method, cost and sample names")
     ls.set_defaults(run=cmd_list)

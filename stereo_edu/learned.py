@@ -21,17 +21,23 @@ import numpy as np
 from . import registry
 from ._checks import check_max_disp, check_pair
 
-__all__ = ["CENSUS_CHECKPOINT", "CENSUS_PAPER_CHECKPOINT", "DEFAULT_CHECKPOINT", "MAX_CHECKPOINT",
-           "NONE_CHECKPOINT", "SYNTHETIC_CHECKPOINT",
+__all__ = ["CENSUS_CHECKPOINT", "CENSUS_PAPER_CHECKPOINT", "DEFAULT_CHECKPOINT", "FINETUNED_CHECKPOINT",
+           "MAX_CHECKPOINT", "NONE_CHECKPOINT", "SYNTHETIC_CHECKPOINT",
            "census_two_stream", "two_stream", "with_max_disp"]
 
-#: The default of ``"two-stream"`` (``data/checkpoints/`` of the repository): the synthetic network
-#: below fine-tuned on real pairs as well (``../shared/real-train``, never the evaluation samples),
-#: read by soft-argmin around the best disparity (``soft_argmin_radius=3``).
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "two_stream_real.pt"
+#: The default of ``"two-stream"`` (``data/checkpoints/`` of the repository): the weights of the
+#: synthetic network below and of its fine-tuned copy :data:`FINETUNED_CHECKPOINT`, interpolated
+#: (``0.3 * synthetic + 0.7 * fine-tuned``, the blend with the lowest held-out synthetic EPE:
+#: :func:`stereo_edu.train.interpolate`), read by soft-argmin around the best disparity
+#: (``soft_argmin_radius=3``).
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "two_stream_wise.pt"
+
+#: The synthetic network fine-tuned on real pairs as well (``../shared/real-train``, never the
+#: evaluation samples): the default of ``"two-stream"`` before the interpolation.
+FINETUNED_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("two_stream_real.pt")
 
 #: The whole network trained on synthetic pairs only (F = 8, G = 4, sum fusion): the parent of
-#: :data:`DEFAULT_CHECKPOINT`, and the one the book's comparisons of fusions and ablations use
+#: :data:`FINETUNED_CHECKPOINT`, and the one the book's comparisons of fusions and ablations use
 #: (:data:`MAX_CHECKPOINT` and :data:`NONE_CHECKPOINT` share its recipe).
 SYNTHETIC_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("two_stream.pt")
 
@@ -43,7 +49,7 @@ CENSUS_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("census_windows.pt")
 #: ``"census+two-stream"`` until the windows replaced it; ``checkpoint=CENSUS_PAPER_CHECKPOINT`` runs it.
 CENSUS_PAPER_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("census_two_stream.pt")
 
-#: The same network and recipe as the synthetic one with the paper's max fusion (Eq. 6 as written):
+#: The same network and recipe as the synthetic one with the paper's max fusion (Eq. (5) as written):
 #: chapter 05 reads it, ``method="two-stream", checkpoint=MAX_CHECKPOINT`` runs it.
 MAX_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("two_stream_max.pt")
 

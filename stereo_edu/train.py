@@ -1,6 +1,6 @@
 """Training :class:`~stereo_edu.nn.model.StereoNet` on small crops: synthetic pairs, L1 loss, checkpoints.
 
-The paper trains on Scene Flow for 23 hours on a GPU.  Here a run is a
+The paper trains on Scene Flow, all data sub-sampled by four, for 23 hours on a GPU.  Here a run is a
 :class:`TrainConfig` and an output folder::
 
     from stereo_edu.train import TrainConfig, train
@@ -16,8 +16,9 @@ or ``stereo-edu train --out runs/a --steps 2000 ...`` (the same fields as flags)
 * **Fine-tuning.** ``init=CKPT`` starts from a checkpoint's weights with a fresh optimiser,
   schedule and step count (:meth:`TrainConfig.fine_tune` takes the network's settings from the
   checkpoint); the run's checkpoints record the parent's file name, SHA-256 and recipe.
-* **Loss.** Eq. 4 of the paper, the mean absolute error over the pixels with ground truth in
-  ``[0, max_disp)`` (:func:`~stereo_edu.nn.disparity.disparity_loss`).
+* **Loss.** The L1 error of the paper's Eq. (7), which sums it over the pixels; here its mean (our
+  choice) over the pixels with ground truth in ``[0, max_disp)``
+  (:func:`~stereo_edu.nn.disparity.disparity_loss`).
 * **Optimiser.** RMSProp with lr 1e-4 as in the paper, or Adam; a constant rate or a cosine decay.
 * **Checkpoints.** ``OUT/checkpoint.pt`` every ``checkpoint_every`` steps, written atomically
   (:func:`~stereo_edu.nn.model.save_checkpoint`) with the config, model, optimiser, torch RNG
@@ -56,7 +57,7 @@ from .ref.model import AGGREGATIONS
 from .ref.windows import WINDOWS
 
 __all__ = ["TrainConfig", "train", "predict", "validate", "validation_pairs", "batch_at", "real_pairs",
-           "jitter_view",
+           "jitter_view", "interpolate", "interpolate_weights", "lineage",
            "CHECKPOINT", "MODEL", "BEST", "HISTORY"]
 
 #: The run folder's files: the last checkpoint (with the optimizer), the final model, the model of
@@ -90,9 +91,9 @@ class TrainConfig:
         ``"ad"``) trains the aggregation alone on a classical cost volume, and
         ``proposal_stream="windows"`` offers it classical windows to choose among.
     loss : {"l1", "likelihood"}
-        ``"l1"``: the paper's Eq. (7), the mean absolute error of the soft-argmin
-        (:func:`~stereo_edu.nn.disparity.disparity_loss`); ``"likelihood"``: the negative
-        log-likelihood of the ground truth under ``softmax(-C_a)``
+        ``"l1"``: the L1 error of the soft-argmin, the paper's Eq. (7) averaged over the valid
+        pixels where the paper sums it (:func:`~stereo_edu.nn.disparity.disparity_loss`);
+        ``"likelihood"``: the negative log-likelihood of the ground truth under ``softmax(-C_a)``
         (:func:`~stereo_edu.nn.disparity.likelihood_loss`), for a disparity read at the best
         peak (``soft_argmin_radius`` > 0).
     background : float
@@ -390,6 +391,95 @@ def validate(model: StereoNet, pairs, *, bf16: bool = False) -> dict:
     return out
 
 
+# ------------------------------------------------------------------------ weight interpolation
+
+def interpolate_weights(parent: StereoNet, child: StereoNet, alpha: float) -> StereoNet:
+    """The network whose every weight is ``(1 - alpha) * parent + alpha * child``.
+
+    ``child`` is ``parent`` fine-tuned (their networks must be the same; the readout fields
+    ``max_disp`` and ``soft_argmin_radius`` may differ and are taken from ``child``).  Batch-norm
+    statistics are interpolated too; integer buffers (batch counts) are the child's.  Interpolating
+    the weights of a network and of its fine-tuned copy often keeps what each knows better than
+    either (WiSE-FT: Wortsman et al., "Robust fine-tuning of zero-shot models", CVPR 2022).
+    """
+    for name, net in (("parent", parent), ("child", child)):
+        if not isinstance(net, StereoNet):
+            raise ValueError(f"{name} must be a StereoNet, got {type(net).__name__}")
+    check_number("alpha", alpha, lo=0.0, hi=1.0, lo_open=False)
+    have, want = parent.config.to_dict(), child.config.to_dict()
+    clash = [f"{k} = {have[k]!r} (parent) vs {want[k]!r} (child)" for k in _ARCH_FIELDS if have[k] != want[k]]
+    if clash:
+        raise ValueError("parent and child are different networks: " + "; ".join(clash))
+    a, b = parent.state_dict(), child.state_dict()
+    net = StereoNet(child.config).to(dtype=next(child.parameters()).dtype)
+    net.load_state_dict({k: torch.lerp(a[k].to(b[k].dtype), b[k], float(alpha)) if b[k].is_floating_point()
+                         else b[k] for k in b})
+    return net.eval()
+
+
+def interpolate(parent, child, alphas, out, *, force: bool = False, progress: bool = True) -> dict:
+    """Choose the weight interpolation of two checkpoints on the held-out synthetic pairs, and save it.
+
+    Parameters
+    ----------
+    parent, child : str or Path
+        Checkpoints of :func:`~stereo_edu.nn.model.save_checkpoint`; ``child`` fine-tuned from
+        ``parent`` (``stereo-edu train --init``).
+    alphas : sequence of float
+        The weights of ``child`` to try, each in ``[0, 1]`` (0: the parent, 1: the child).
+    out : str or Path
+        The checkpoint to write: the ``alpha`` with the lowest EPE on :func:`validation_pairs`
+        (the child's run's settings; the first of ties).  Never ``parent`` or ``child``; an
+        existing file only with ``force=True``.
+
+    Returns
+    -------
+    dict
+        ``"alpha"`` (the chosen one), ``"scores"`` (one dict of :func:`validate` metrics and
+        ``"alpha"`` per alpha, in the given order) and ``"path"``.  The file's ``extra`` holds
+        the child's recipe (``"train"``, ``"step"``, ``"init"``) and ``"interpolation"``: both
+        files' :func:`lineage`, the chosen alpha, the scores and the rule.
+
+    Notes
+    -----
+    The choice sees only synthetic pairs that no run trains on, the rule :data:`BEST` uses
+    within a run; the real pairs a user scores on take no part in it.
+    """
+    parent, child, out = Path(parent), Path(child), Path(out)
+    alphas = list(alphas) if isinstance(alphas, list | tuple) else alphas
+    if not isinstance(alphas, list) or not alphas:
+        raise ValueError(f"alphas must be a non-empty list of numbers in [0, 1], got {alphas!r}")
+    for a in alphas:
+        check_number("alpha", a, lo=0.0, hi=1.0, lo_open=False)
+    if not out.parent.is_dir():
+        raise FileNotFoundError(f"out {out}: folder {out.parent} does not exist")
+    for name, path in (("parent", parent), ("child", child)):
+        if path.exists() and out.exists() and out.samefile(path):
+            raise ValueError(f"out {out} is the {name} checkpoint; write the interpolation to another file")
+    if out.exists() and not force:
+        raise ValueError(f"out {out} exists; pass force=True (--force) to replace it")
+    p_net, p_ckpt = load_checkpoint(parent)
+    c_net, c_ckpt = load_checkpoint(child)
+    extra = c_ckpt.get("extra", {})
+    cfg = TrainConfig.from_dict(extra["train"]) if extra.get("train") else TrainConfig()
+    pairs = validation_pairs(dataclasses.replace(cfg, max_disp=c_net.config.max_disp))
+    scores, best = [], None
+    for a in alphas:
+        net = interpolate_weights(p_net, c_net, a)
+        scores.append({"alpha": float(a), **validate(net, pairs)})
+        if progress:
+            print(f"alpha {a:g}: held-out synthetic EPE {scores[-1]['epe']:.3f} px, "
+                  f"bad-2 {scores[-1]['bad2']:.2f} %", flush=True)
+        if best is None or scores[-1]["epe"] < best[0]["epe"]:
+            best = scores[-1], net
+    record = {"parent": lineage(parent, p_ckpt), "child": lineage(child, c_ckpt), "alpha": best[0]["alpha"],
+              "rule": "lowest held-out synthetic EPE", "val_pairs": len(pairs),
+              "scores": [{k: v for k, v in row.items() if k != "seconds"} for row in scores]}
+    kept = {k: extra[k] for k in ("train", "step", "init") if k in extra}
+    save_checkpoint(out, best[1], extra={**kept, "interpolation": record})
+    return {"alpha": best[0]["alpha"], "scores": scores, "path": out}
+
+
 # ------------------------------------------------------------------------------------- training
 
 def _autocast(device: torch.device, enabled: bool):
@@ -465,10 +555,7 @@ def _check_out(out: Path, resume: bool) -> None:
 
 
 def _init_from(model: StereoNet, cfg: TrainConfig) -> dict:
-    """Load the weights of ``cfg.init`` into ``model``; the lineage to store: the parent's file name,
-    SHA-256, recipe (its stored TrainConfig, if any), step and own lineage."""
-    import hashlib
-
+    """Load the weights of ``cfg.init`` into ``model``; return its :func:`lineage`."""
     parent, ckpt = load_checkpoint(cfg.init)
     have, want = parent.config.to_dict(), cfg.model_config().to_dict()
     clash = [f"{k} = {want[k]!r} (run) vs {have[k]!r} (checkpoint)"
@@ -477,10 +564,18 @@ def _init_from(model: StereoNet, cfg: TrainConfig) -> dict:
         raise ValueError(f"init {cfg.init}: the run's network differs from the checkpoint's: "
                          + "; ".join(clash) + " (TrainConfig.fine_tune takes them from the checkpoint)")
     model.load_state_dict({k: v.float() for k, v in parent.state_dict().items()})
-    digest = hashlib.sha256(Path(cfg.init).read_bytes()).hexdigest()
-    extra = ckpt.get("extra", {})
-    return {"file": Path(cfg.init).name, "sha256": digest, "train": extra.get("train"),
-            "step": extra.get("step"), "init": extra.get("init")}
+    return lineage(cfg.init, ckpt)
+
+
+def lineage(path, checkpoint: dict) -> dict:
+    """What a checkpoint made from the file ``path`` (read as ``checkpoint``) records of it: the
+    file name, SHA-256, recipe (its stored TrainConfig, if any), step and own lineage."""
+    import hashlib
+
+    extra = checkpoint.get("extra", {})
+    return {"file": Path(path).name, "sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
+            "train": extra.get("train"), "step": extra.get("step"), "init": extra.get("init"),
+            "interpolation": extra.get("interpolation")}
 
 
 def _rng_state(device: torch.device) -> dict:

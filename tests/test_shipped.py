@@ -13,14 +13,16 @@ from stereo_edu.learned import (
     CENSUS_CHECKPOINT,
     CENSUS_PAPER_CHECKPOINT,
     DEFAULT_CHECKPOINT,
+    FINETUNED_CHECKPOINT,
     MAX_CHECKPOINT,
     NONE_CHECKPOINT,
     SYNTHETIC_CHECKPOINT,
 )
 from stereo_edu.nn.model import load_checkpoint
-from stereo_edu.train import TrainConfig
+from stereo_edu.train import TrainConfig, interpolate_weights, validate, validation_pairs
 
-SHIPPED = {"two-stream": DEFAULT_CHECKPOINT, "synthetic": SYNTHETIC_CHECKPOINT, "census": CENSUS_CHECKPOINT,
+SHIPPED = {"two-stream": DEFAULT_CHECKPOINT, "fine-tuned": FINETUNED_CHECKPOINT,
+           "synthetic": SYNTHETIC_CHECKPOINT, "census": CENSUS_CHECKPOINT,
            "census-paper": CENSUS_PAPER_CHECKPOINT, "max": MAX_CHECKPOINT, "none": NONE_CHECKPOINT}
 #: The checkpoints trained on synthetic pairs only; the others also on ../shared/real-train.
 SYNTHETIC_ONLY = {"synthetic", "census-paper", "max", "none"}
@@ -59,8 +61,9 @@ def test_shipped_checkpoints_are_small_model_files_read_with_weights_only(name, 
     else:                                 # the training pool, never the evaluation samples
         folders = [train["real"]] if isinstance(train["real"], str) else train["real"]
         assert all("/real-train" in f and "stereo-samples" not in f for f in folders), folders
-    step, history = ckpt["extra"]["step"], json.loads(ckpt["extra"]["history"])
-    assert history[-1]["step"] == step <= train["steps"]       # a finished run, or its best.pt
+    if "interpolation" not in ckpt["extra"]:            # the default is a blend of two files: see below
+        step, history = ckpt["extra"]["step"], json.loads(ckpt["extra"]["history"])
+        assert history[-1]["step"] == step <= train["steps"]   # a finished run, or its best.pt
     assert all(torch.isfinite(p).all() for p in model.parameters())
 
 
@@ -78,7 +81,7 @@ def test_two_stream_beats_the_same_network_trained_without_aggregation(moto):
             < _bad2(moto, method="two-stream", checkpoint=NONE_CHECKPOINT))
 
 
-@pytest.mark.parametrize("path", [SYNTHETIC_CHECKPOINT, DEFAULT_CHECKPOINT], ids=["synthetic", "real"])
+@pytest.mark.parametrize("path", [SYNTHETIC_CHECKPOINT, FINETUNED_CHECKPOINT], ids=["synthetic", "real"])
 def test_the_two_stream_files_are_their_runs_best_validation(path):
     """best.pt of each run: the step of the lowest held-out synthetic EPE, chosen without Motorcycle."""
     _, ckpt = load_checkpoint(path)
@@ -87,18 +90,47 @@ def test_the_two_stream_files_are_their_runs_best_validation(path):
     assert history[int(np.argmin(epes))]["step"] == ckpt["extra"]["step"] == history[-1]["step"]
 
 
-def test_the_default_is_the_synthetic_network_fine_tuned():
+def test_the_fine_tuned_network_descends_from_the_synthetic_one():
     """Its lineage names the synthetic file by its SHA-256; the network is the same, read at radius 3."""
     import dataclasses
     import hashlib
 
-    model, ckpt = load_checkpoint(DEFAULT_CHECKPOINT)
+    model, ckpt = load_checkpoint(FINETUNED_CHECKPOINT)
     parent, _ = load_checkpoint(SYNTHETIC_CHECKPOINT)
     lineage = ckpt["extra"]["init"]
     assert lineage["file"] == SYNTHETIC_CHECKPOINT.name
     assert lineage["sha256"] == hashlib.sha256(SYNTHETIC_CHECKPOINT.read_bytes()).hexdigest()
     assert dataclasses.replace(model.config, soft_argmin_radius=0) == parent.config
     assert model.config.soft_argmin_radius == 3
+
+
+def test_the_default_is_the_shipped_pair_interpolated():
+    """Weight by weight, (1 - alpha) synthetic + alpha fine-tuned, for the alpha of the grid with the lowest
+    held-out synthetic EPE; both parents named by their SHA-256."""
+    import hashlib
+
+    model, ckpt = load_checkpoint(DEFAULT_CHECKPOINT)
+    record = ckpt["extra"]["interpolation"]
+    for key, path in (("parent", SYNTHETIC_CHECKPOINT), ("child", FINETUNED_CHECKPOINT)):
+        assert record[key]["file"] == path.name
+        assert record[key]["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+    epes = [row["epe"] for row in record["scores"]]
+    assert record["alpha"] == record["scores"][epes.index(min(epes))]["alpha"]
+    assert 0 < record["alpha"] < 1                               # better than either end
+    parent, child = load_checkpoint(SYNTHETIC_CHECKPOINT)[0], load_checkpoint(FINETUNED_CHECKPOINT)[0]
+    want = interpolate_weights(parent, child, record["alpha"])
+    state = model.state_dict()
+    assert all(torch.equal(state[k], v) for k, v in want.state_dict().items())
+
+
+def test_the_default_beats_the_synthetic_network_on_the_held_out_synthetic_pairs():
+    """Issue 14's condition on synthetic data: the synthetic network as shipped (full soft-argmin)."""
+    model, ckpt = load_checkpoint(DEFAULT_CHECKPOINT)
+    pairs = validation_pairs(TrainConfig.from_dict(ckpt["extra"]["train"]))
+    default = validate(model, pairs)["epe"]
+    assert default == pytest.approx(min(row["epe"] for row in ckpt["extra"]["interpolation"]["scores"]),
+                                    rel=1e-4)
+    assert default < validate(load_checkpoint(SYNTHETIC_CHECKPOINT)[0], pairs)["epe"] - 0.03
 
 
 def test_fine_tuning_beats_the_synthetic_network_on_motorcycle(moto):

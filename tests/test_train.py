@@ -27,9 +27,12 @@ from stereo_edu.train import (
     MODEL,
     TrainConfig,
     batch_at,
+    interpolate,
+    interpolate_weights,
     predict,
     real_pairs,
     train,
+    validate,
     validation_pairs,
 )
 
@@ -282,6 +285,87 @@ def test_cli_fine_tunes_from_a_checkpoint(tiny_run, tmp_path, capsys):
     assert "nothing.pt" in capsys.readouterr().err
 
 
+# ------------------------------------------------------------------------------ weight interpolation
+
+@pytest.fixture(scope="module")
+def parent_and_child(tiny_run, tmp_path_factory):
+    """The tiny run's model as a parent, and a child fine-tuned from it for two steps."""
+    parent = tiny_run[0] / MODEL
+    out = tmp_path_factory.mktemp("ft") / "child"
+    cfg = TrainConfig.fine_tune(parent, steps=2, lr=1e-2, soft_argmin_radius=1, crop=(32, 64), val_every=0,
+                                val_pairs=2, val_size=(32, 64), val_motorcycle=False)
+    train(cfg, out, progress=False)
+    return parent, out / MODEL
+
+
+def test_interpolated_weights_lie_on_the_line(parent_and_child):
+    a, b = (load_checkpoint(f)[0] for f in parent_and_child)
+    floats = lambda net: {k: v for k, v in net.state_dict().items() if v.is_floating_point()}  # noqa: E731
+    assert not _states_equal(floats(a), floats(b))
+    assert _states_equal(floats(interpolate_weights(a, b, 0.0)), floats(a))
+    assert _states_equal(interpolate_weights(a, b, 1.0).state_dict(), b.state_dict())
+    mid, sa, sb = interpolate_weights(a, b, 0.25).state_dict(), a.state_dict(), b.state_dict()
+    for k in mid:
+        if mid[k].is_floating_point():
+            torch.testing.assert_close(mid[k], 0.75 * sa[k] + 0.25 * sb[k], rtol=1e-6, atol=1e-7)
+        else:
+            assert torch.equal(mid[k], sb[k]), k
+    net = interpolate_weights(a, b, 0.5)
+    assert net.config == b.config and net.config.soft_argmin_radius == 1 and not net.training
+
+
+def test_interpolation_refuses_other_networks_and_alphas(parent_and_child):
+    a, b = (load_checkpoint(f)[0] for f in parent_and_child)
+    other = StereoNet(dataclasses.replace(b.config, features=3))
+    with pytest.raises(ValueError, match=r"different networks: features = 2 \(parent\) vs 3 \(child\)"):
+        interpolate_weights(a, other, 0.5)
+    for alpha in (-0.1, 1.5, float("nan"), "0.5", True):
+        with pytest.raises(ValueError, match="alpha must be a number >= 0 and <= 1"):
+            interpolate_weights(a, b, alpha)
+    with pytest.raises(ValueError, match="child must be a StereoNet, got OrderedDict"):
+        interpolate_weights(a, b.state_dict(), 0.5)
+
+
+def test_interpolate_keeps_the_alpha_with_the_lowest_synthetic_epe(parent_and_child, tmp_path):
+    parent, child = parent_and_child
+    result = interpolate(parent, child, [0.0, 0.5, 1.0], tmp_path / "mix.pt", progress=False)
+    epes = [row["epe"] for row in result["scores"]]
+    assert [row["alpha"] for row in result["scores"]] == [0.0, 0.5, 1.0]
+    assert result["alpha"] == [0.0, 0.5, 1.0][epes.index(min(epes))]
+    net, ckpt = load_checkpoint(tmp_path / "mix.pt")
+    want = interpolate_weights(load_checkpoint(parent)[0], load_checkpoint(child)[0], result["alpha"])
+    assert _states_equal(net.state_dict(), want.state_dict())
+    # the scores are those of validate on the child's held-out pairs (2 of them, radius 1)
+    pairs = validation_pairs(TrainConfig.from_dict(ckpt["extra"]["train"]))
+    assert len(pairs) == 2
+    assert validate(want, pairs)["epe"] == pytest.approx(min(epes), rel=1e-6)
+    record = ckpt["extra"]["interpolation"]
+    assert record["alpha"] == result["alpha"] and record["val_pairs"] == 2
+    assert record["parent"]["file"] == parent.name and record["child"]["init"]["file"] == parent.name
+    assert ckpt["extra"]["init"]["file"] == parent.name and ckpt["extra"]["step"] == 2
+
+
+def test_interpolate_never_writes_over_a_file_unasked(parent_and_child, tmp_path, capsys):
+    parent, child = parent_and_child
+    before = child.read_bytes()
+    with pytest.raises(ValueError, match="is the child checkpoint"):
+        interpolate(parent, child, [0.5], child, force=True, progress=False)
+    assert child.read_bytes() == before
+    (tmp_path / "kept.pt").write_bytes(b"mine")
+    argv = ["interpolate", str(parent), str(child), "--alpha", "0.5", "-o", str(tmp_path / "kept.pt"),
+            "--quiet"]
+    assert main(argv) == 2
+    assert "exists; pass force=True (--force)" in capsys.readouterr().err
+    assert (tmp_path / "kept.pt").read_bytes() == b"mine"
+    assert main([*argv, "--force"]) == 0
+    assert "alpha 0.5 (the lowest held-out synthetic EPE)" in capsys.readouterr().out
+    assert load_checkpoint(tmp_path / "kept.pt")[1]["extra"]["interpolation"]["alpha"] == 0.5
+    assert main([*argv[:3], "--alpha", "2", "-o", str(tmp_path / "x.pt")]) == 2
+    assert "alpha must be a number >= 0 and <= 1, got 2.0" in capsys.readouterr().err
+    assert main([*argv[:3], "--alpha", "0.5", "-o", str(tmp_path / "no" / "x.pt")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
 # ----------------------------------------------------------------------------------------- training
 
 def test_a_run_writes_its_files_and_history(tiny_run):
@@ -312,7 +396,10 @@ def test_best_holds_the_validation_with_the_lowest_synthetic_epe(tmp_path):
 
 
 def test_the_network_fits_one_batch():
-    """The loss of Eq. 4 through the whole network can be driven down (a fixed batch, 40 Adam steps)."""
+    """The L1 loss (the paper's Eq. (7), averaged) through the network can be driven down.
+
+    A fixed batch, 40 Adam steps.
+    """
     torch.manual_seed(0)
     net = StereoNet(TINY.model_config()).train()
     opt = torch.optim.Adam(net.parameters(), lr=1e-2)
