@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .data.io import _atomic_write, read_calib, read_image, write_kitti_disp, write_pfm, write_ply
+from .data.io import _atomic_write, read_calib, read_pair, write_kitti_disp, write_pfm, write_ply
 from .data.samples import iter_dataset, load_sample, sample_files, sample_names
 from .metrics import evaluate
 from .pipeline import BEST_CLASSICAL, match
@@ -93,7 +93,7 @@ def cmd_match(args) -> int:
         left, right = sample.left, sample.right
         args.max_disp = args.max_disp or sample.max_disp
     else:
-        left, right = read_image(args.left), read_image(args.right)
+        left, right = read_pair(args.left, args.right)
     if calib is not None and (calib.height, calib.width) != left.shape[:2]:
         raise ValueError(f"--calib {args.calib} is for {calib.width}x{calib.height} images, "
                          f"the pair is {left.shape[1]}x{left.shape[0]}")

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._checks import check_disp
+from ._checks import as_image, check_disp
 
 __all__ = ["disparity_to_depth", "occlusion_mask", "point_cloud"]
 
@@ -100,8 +100,8 @@ def point_cloud(disp, calib, *, image=None) -> tuple[np.ndarray, np.ndarray | No
         Left-view disparity; NaN where unknown (no point).
     calib : object with ``cam0`` (3x3), ``baseline`` and ``doffs``
         A :class:`stereo_edu.data.io.Calib`, for instance.
-    image : (H, W, 3) uint8 ndarray, optional
-        Colours of the points.
+    image : (H, W, 3) ndarray, optional
+        Colours of the points: uint8, or uint16 / float in [0, 1] (made 8-bit).
 
     Returns
     -------
@@ -127,4 +127,6 @@ def point_cloud(disp, calib, *, image=None) -> tuple[np.ndarray, np.ndarray | No
     image = np.asarray(image)
     if image.shape[:2] != disp.shape or image.ndim != 3 or image.shape[2] != 3:
         raise ValueError(f"image must be (H, W, 3) with (H, W) = {disp.shape}, got {image.shape}")
-    return points, np.ascontiguousarray(image[y, x], dtype=np.uint8)
+    if image.dtype != np.uint8:                        # uint16 or float in [0, 1]: 8-bit colours
+        image = np.round(as_image(image, "image") * 255).astype(np.uint8)
+    return points, np.ascontiguousarray(image[y, x])

@@ -58,6 +58,9 @@ def test_point_cloud_on_the_motorcycle_calibration(tmp_path):
     vertex = np.frombuffer(body, dtype=[("xyz", "<f4", 3), ("rgb", "u1", 3)])
     np.testing.assert_array_equal(vertex["xyz"], points)
     np.testing.assert_array_equal(vertex["rgb"], colors)
+    # float images in [0, 1] (a 16-bit pair read by read_pair) give the same 8-bit colours, not 0 and 1
+    _, from_float = point_cloud(s.disp_gt, c, image=s.left.astype(np.float32) / 255)
+    np.testing.assert_array_equal(from_float, colors)
 
 
 def test_write_ply_rejects_bad_arrays(tmp_path):

@@ -8,6 +8,7 @@ from stereo_edu.data.io import (
     read_kitti_disp,
     read_middlebury_disp,
     read_nonocc_mask,
+    read_pair,
     read_pfm,
     write_kitti_disp,
     write_pfm,
@@ -41,6 +42,15 @@ def test_pfm_reads_either_byte_order_bottom_up(tmp_path, scale):
     colour = np.arange(12, dtype=np.float32).reshape(2, 2, 3)
     _handmade_pfm(tmp_path / "c.pfm", "PF", colour, scale)
     np.testing.assert_array_equal(read_pfm(tmp_path / "c.pfm"), colour)
+
+
+@pytest.mark.parametrize("scale", [b"1.0", b"-1.0"], ids=["big-endian", "little-endian"])
+def test_pfm_with_a_crlf_header(tmp_path, scale):
+    """Windows line ends: the payload starts after the CR LF, not one byte early."""
+    image = np.arange(12, dtype=np.float32).reshape(3, 4) + 0.5
+    order = ">f4" if scale == b"1.0" else "<f4"
+    (tmp_path / "c.pfm").write_bytes(b"Pf\r\n4 3\r\n" + scale + b"\r\n" + image[::-1].astype(order).tobytes())
+    np.testing.assert_array_equal(read_pfm(tmp_path / "c.pfm"), image)
 
 
 def test_pfm_truncated(tmp_path):
@@ -126,6 +136,60 @@ def test_nonocc_mask(tmp_path):
         read_nonocc_mask(tmp_path / "n.png")
 
 
+def _png16(path, array):
+    import cv2
+
+    assert cv2.imwrite(str(path), array[..., ::-1] if array.ndim == 3 else array)   # RGB -> BGR
+
+
+@pytest.mark.parametrize("colour", [False, True], ids=["grey", "rgb"])
+def test_16_bit_images_keep_every_level(tmp_path, rng, colour):
+    """A 12-bit camera's PNG: Pillow alone would keep the top byte (16 levels of 4096)."""
+    shape = (6, 9, 3) if colour else (6, 9)
+    data = rng.integers(0, 4096, shape).astype(np.uint16)
+    _png16(tmp_path / "l.png", data)
+    _png16(tmp_path / "r.png", data // 2)
+    image = read_image(tmp_path / "l.png")
+    assert image.dtype == np.uint16 and image.shape == (6, 9, 3)
+    np.testing.assert_array_equal(image, data if colour else np.repeat(data[..., None], 3, axis=2))
+    left, right = read_pair(tmp_path / "l.png", tmp_path / "r.png")
+    bits = int(data.max()).bit_length()                               # 12: the pair's own depth
+    assert left.dtype == right.dtype == np.float32 and bits == 12
+    np.testing.assert_allclose(left, image / 4095.0, rtol=1e-6)
+    np.testing.assert_allclose(right * 4095.0, read_image(tmp_path / "r.png"), rtol=1e-5)   # one scale
+    assert (np.round(left * 4095).astype(int) % 16 != 0).any()        # levels finer than 8 bits survive
+
+
+def test_16_bit_pairs_score_like_their_arrays(tmp_path):
+    """The issue's check: box/AD on a 12-bit pair read from PNG files equals the same data as arrays."""
+    import stereo_edu as se
+
+    s = se.load_sample("middlebury2001-tsukuba")
+    left, right = (np.round(im.astype(np.float64) * 4095 / 255).astype(np.uint16) for im in (s.left, s.right))
+    _png16(tmp_path / "l.png", left)
+    _png16(tmp_path / "r.png", right)
+    files = se.match(*read_pair(tmp_path / "l.png", tmp_path / "r.png"), 16, method="box")
+    arrays = se.match(left.astype(np.float32) / 4095, right.astype(np.float32) / 4095, 16, method="box")
+    np.testing.assert_array_equal(files, arrays)
+    eight = se.match(s.left, s.right, 16, method="box")
+    score = lambda d: se.evaluate(d, s.disp_gt, valid=s.valid)["bad2"]  # noqa: E731
+    assert abs(score(files) - score(eight)) < 1.0                      # 12 bits: the 8-bit result, not worse
+
+
+def test_read_pair_of_8_bit_files_is_unchanged(tmp_path):
+    Image.fromarray(np.full((3, 4), 9, np.uint8)).save(tmp_path / "a.png")
+    left, right = read_pair(tmp_path / "a.png", tmp_path / "a.png")
+    assert left.dtype == np.uint8 and (left == 9).all() and right.shape == (3, 4, 3)
+
+
+def test_truncated_16_bit_colour_png(tmp_path, rng):
+    _png16(tmp_path / "c.png", rng.integers(0, 65535, (64, 64, 3)).astype(np.uint16))
+    data = (tmp_path / "c.png").read_bytes()
+    (tmp_path / "t.png").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match=r"t\.png: not a readable 16-bit colour PNG"):
+        read_image(tmp_path / "t.png")
+
+
 def test_read_image_makes_rgb(tmp_path):
     Image.fromarray(np.full((3, 4), 9, np.uint8)).save(tmp_path / "g.png")
     image = read_image(tmp_path / "g.png")
@@ -166,6 +230,14 @@ def test_calib(tmp_path):
     (CALIB.replace("[999.421 0 294.182; ", "[999.421 0; "), "cam0 must be a 3x3 matrix"),
     (CALIB.replace("doffs=32.778", "doffs 32.778"), "line 3 is not key=value"),
     (CALIB.replace("baseline=193.001", "baseline=abc"), "could not convert"),
+    (CALIB.replace("doffs=32.778", "doffs=nan"), "doffs must be a finite number, got 'nan'"),
+    (CALIB.replace("baseline=193.001", "baseline=-193"), r"baseline must be > 0 .*got '-193'"),
+    (CALIB.replace("baseline=193.001", "baseline=0"), "baseline must be > 0"),
+    (CALIB.replace("width=741", "width=741.5"), "width must be a positive whole number, got '741.5'"),
+    (CALIB.replace("height=497", "height=0"), "height must be a positive whole number"),
+    (CALIB.replace("ndisp=70", "ndisp=inf"), "ndisp must be a finite number"),
+    (CALIB.replace("cam0=[999.421 0 294.182", "cam0=[0 0 294.182"), "cam0 must be finite with focal lengths"),
+    (CALIB.replace("cam1=[999.421 0 326.96", "cam1=[nan 0 326.96"), "cam1 must be finite"),
 ])
 def test_calib_malformed(tmp_path, text, match):
     (tmp_path / "calib.txt").write_text(text)

@@ -1,5 +1,6 @@
 import os
 import pickle
+import re
 import subprocess
 import sys
 
@@ -342,6 +343,18 @@ def test_load_refuses_truncated_and_garbage_files(saved, tmp_path, rng):
         load_checkpoint(tmp_path)
 
 
+def test_load_refuses_weights_that_are_not_finite(saved, tmp_path):
+    """A network with a NaN weight returns a map of NaN: refused at loading, with the tensor named."""
+    path, cfg = saved
+    ckpt = torch.load(path, weights_only=True)
+    key = next(k for k, v in ckpt["model"].items() if v.is_floating_point())
+    ckpt["model"][key] = ckpt["model"][key].clone().fill_(float("nan"))
+    torch.save(ckpt, tmp_path / "nan.pt")
+    want = rf"nan\.pt: the weights hold NaN or infinite values \({re.escape(key)}"
+    with pytest.raises(ValueError, match=want):
+        load_checkpoint(tmp_path / "nan.pt")
+
+
 def test_load_refuses_torch_files_that_are_not_ours(saved, tmp_path):
     path, cfg = saved
     torch.save({"weight": torch.zeros(3)}, tmp_path / "other.pt")
@@ -392,8 +405,11 @@ def test_load_never_runs_a_pickle_payload(saved, tmp_path):
     with open(tmp_path / "evil.pkl", "wb") as f:
         pickle.dump(_Payload(marker), f, protocol=2)                                 # a bare pickle
     for name in ("evil.pt", "evil.pkl"):
-        with pytest.raises(ValueError, match=rf"{name} is not a readable checkpoint"):
+        with pytest.raises(ValueError, match=rf"{name} was refused: unpickling it would load the Python "
+                                             r"object (io|builtins)\.open, and checkpoints are read with "
+                                             r"weights_only=True") as err:
             load_checkpoint(tmp_path / name)
-        assert not marker.exists()
+        assert "weights_only=False" not in str(err.value)
+    assert not marker.exists()
     torch.load(tmp_path / "evil.pt", weights_only=False).get("extra").close()   # the payload has teeth
     assert marker.exists()

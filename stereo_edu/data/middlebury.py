@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import read_image, read_middlebury_disp, read_nonocc_mask
+from .io import read_middlebury_disp, read_nonocc_mask, read_pair
 from .samples import StereoSample, _sample
 
 __all__ = ["load_middlebury_classic"]
@@ -206,7 +206,7 @@ def load_middlebury_classic(folder, *, scale: float | None = None) -> StereoSamp
     if right_path is None:
         raise FileNotFoundError(f"{folder}: no right view {layout.right}.png/.ppm/.pgm beside "
                                 f"{left_path.name} and {disp_path.name}")
-    left, right = read_image(left_path), read_image(right_path)
+    left, right = read_pair(left_path, right_path)
     dataset, scale, stated = _classic_meta(folder, layout, left.shape, scale)
     disp_gt = read_middlebury_disp(disp_path, scale)
     if not np.isfinite(disp_gt).any():

@@ -22,9 +22,9 @@ from ..geometry import occlusion_mask
 from .io import (
     Calib,
     read_calib,
-    read_image,
     read_kitti_disp,
     read_nonocc_mask,
+    read_pair,
     read_pfm,
 )
 
@@ -191,8 +191,7 @@ def load_middlebury_scene(folder) -> StereoSample:
     folder = Path(folder)
     if not folder.is_dir():
         raise FileNotFoundError(f"{folder}: no such folder")
-    left = read_image(folder / "im0.png")
-    right = read_image(folder / "im1.png")
+    left, right = read_pair(folder / "im0.png", folder / "im1.png")
     disp_gt = read_pfm(folder / "disp0GT.pfm")
     if disp_gt.ndim != 2:
         raise ValueError(f"{folder / 'disp0GT.pfm'}: expected a grey (Pf) PFM, got {disp_gt.shape}")
@@ -244,8 +243,7 @@ def load_kitti_frame(root, frame: str | int = 0, *, max_disp: int = 192) -> Ster
             f"{root}: not a KITTI training folder (expected image_2/ for 2015 or colored_0/ for 2012)"
         )
     l_dir, r_dir, occ_dir, noc_dir = _KITTI_LAYOUTS[version]
-    left = read_image(root / l_dir / f"{name}.png")
-    right = read_image(root / r_dir / f"{name}.png")
+    left, right = read_pair(root / l_dir / f"{name}.png", root / r_dir / f"{name}.png")
     occ, noc = root / occ_dir / f"{name}.png", root / noc_dir / f"{name}.png"
     if occ.is_file() or not noc.is_file():
         disp_gt = read_kitti_disp(occ)                   # read_kitti_disp names a missing file
@@ -279,7 +277,7 @@ def load_sceneflow_pair(folder) -> StereoSample:
     folder = Path(folder)
     if not folder.is_dir():
         raise FileNotFoundError(f"{folder}: no such folder")
-    left, right = read_image(folder / "left.png"), read_image(folder / "right.png")
+    left, right = read_pair(folder / "left.png", folder / "right.png")
     disp_gt = read_pfm(folder / "disp.pfm")
     if disp_gt.ndim != 2:
         raise ValueError(f"{folder / 'disp.pfm'}: expected a grey (Pf) PFM, got {disp_gt.shape}")

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -260,6 +261,11 @@ def _read(path: Path, map_location) -> dict:
     except OSError:
         raise
     except Exception as err:                          # truncated zip, garbage, a forbidden pickle global, ...
+        blocked = re.search(r"unsupported global:? GLOBAL ([\w.]+)", str(err), re.IGNORECASE)
+        if blocked:
+            raise ValueError(f"{path} was refused: unpickling it would load the Python object "
+                             f"{blocked[1]}, and checkpoints are read with weights_only=True, which never "
+                             "runs code from a file (save the model with save_checkpoint)") from None
         raise ValueError(f"{path} is not a readable checkpoint ({type(err).__name__}: "
                          f"{str(err).splitlines()[0][:200] if str(err) else ''})") from err
     if not isinstance(ckpt, dict) or "format" not in ckpt:
@@ -331,6 +337,10 @@ def load_checkpoint(path, *, config: ModelConfig | None = None,
     model = StereoNet(stored)
     state = ckpt["model"]
     _check_state(path, model, state)
+    bad = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
+    if bad:
+        raise ValueError(f"{path}: the weights hold NaN or infinite values ({', '.join(bad[:3])}"
+                         f"{' ...' if len(bad) > 3 else ''}); the network would return no disparity")
     dtype = next((v.dtype for v in state.values() if v.is_floating_point()), torch.float32)
     model.to(dtype).load_state_dict(state)
     if isinstance(map_location, str | torch.device):
