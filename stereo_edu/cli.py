@@ -17,7 +17,7 @@ import numpy as np
 
 from . import __version__
 from .data.io import _atomic_write, read_calib, read_pair, write_kitti_disp, write_pfm, write_ply
-from .data.samples import iter_dataset, load_sample, sample_files, sample_names
+from .data.samples import dataset_pairs, load_sample, sample_files, sample_names
 from .metrics import evaluate
 from .pipeline import BEST_CLASSICAL, match
 from .registry import check_method, costs, get_cost, get_matcher, methods
@@ -171,46 +171,63 @@ def _cost_name(args) -> str:
 _EVAL_KEYS = ("bad0.5", "bad1", "bad2", "bad4", "epe", "rms", "d1", "density")
 
 
-def _eval_samples(source):
-    """A named sample or one scene folder, else every pair of a dataset folder."""
+def _eval_pairs(source) -> list:
+    """``(name, load)``: a named sample or one scene folder, else every pair of a dataset folder."""
     path = Path(source)
     if source in sample_names() or (path / "im0.png").is_file() or not path.exists():
-        return [load_sample(source)]
-    return iter_dataset(path)
+        return [(str(source), lambda: load_sample(source))]
+    return dataset_pairs(path)
 
 
 def cmd_eval(args) -> int:
-    scenes = []
-    for sample in _eval_samples(args.source):
-        t = time.perf_counter()
-        disp = match(sample.left, sample.right, sample.max_disp, **_match_options(args))
-        seconds = time.perf_counter() - t
-        scores = evaluate(disp, sample.disp_gt, valid=sample.valid, nonocc=sample.nonocc)
+    scenes, failed = [], []
+    pairs = _eval_pairs(args.source)
+    options = _match_options(args)
+    for name, load in pairs:
+        try:
+            sample = load()
+            t = time.perf_counter()
+            disp = match(sample.left, sample.right, sample.max_disp, **options)
+            seconds = time.perf_counter() - t
+            scores = evaluate(disp, sample.disp_gt, valid=sample.valid, nonocc=sample.nonocc)
+        except (ValueError, OSError) as e:
+            if len(pairs) == 1:
+                raise                                # one pair: the usual one-line error, status 2
+            failed.append({"source": name, "error": str(e)})
+            print(f"stereo-edu eval: {name}: error: {e}", file=sys.stderr)
+            continue
         scenes.append({"source": sample.name, "max_disp": sample.max_disp, "seconds": round(seconds, 3),
                        **scores})
         if not (args.json or args.csv):
             print(f"{sample.name}: max_disp {sample.max_disp}, {seconds:.2f} s", file=sys.stderr)
+    if not scenes:
+        raise ValueError(f"{args.source}: none of its {len(pairs)} pairs could be scored (each error above)")
     keys = [k for k in scenes[0] if k not in ("source", "max_disp", "seconds")]
     shared = [k for k in keys if all(k in s for s in scenes)]     # nonocc_* where every scene has it
     mean = {k: float(np.mean([s[k] for s in scenes])) for k in shared + ["seconds"]}
     if args.json:
         print(json.dumps({"source": str(args.source), "method": args.method, "cost": _cost_name(args),
                           **({"max_disp": scenes[0]["max_disp"]} if len(scenes) == 1 else {}),
-                          **mean, "scenes": scenes}, indent=2))
+                          **mean, "scenes": scenes, **({"failed": failed} if failed else {})}, indent=2))
     elif args.csv:
         columns = ["source", "max_disp", "seconds", *shared]
         print(",".join(["method", "cost", *columns]))
         for row in [*scenes, {"source": "mean", "max_disp": "", **mean}]:
             print(",".join([args.method, _cost_name(args)] + [str(row.get(c, "")) for c in columns]))
     else:
-        print(f"method {args.method}, cost {_cost_name(args)}: {len(scenes)} pair(s), missing estimates "
-              "count as errors")
+        scored = f"{len(scenes)} of {len(pairs)} pairs" if failed else f"{len(scenes)} pair(s)"
+        print(f"method {args.method}, cost {_cost_name(args)}: {scored}, missing estimates count as errors")
         rows = []
         for s in [*scenes, {"source": "mean", **mean}] if len(scenes) > 1 else scenes:
             rows.append([s["source"], "all"] + [f"{s[k]:.2f}" for k in _EVAL_KEYS])
             if "nonocc_bad2" in s:
                 rows.append(["", "nonocc"] + [f"{s['nonocc_' + k]:.2f}" for k in _EVAL_KEYS])
         print(_table(["pair", "pixels", *_EVAL_KEYS], rows))
+    if failed:
+        names = ", ".join(f["source"] for f in failed)
+        print(f"stereo-edu eval: {len(failed)} of {len(pairs)} pairs failed ({names}); the scores and mean "
+              "above are of the others", file=sys.stderr)
+        return 1
     return 0
 
 

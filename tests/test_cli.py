@@ -1,6 +1,8 @@
 import json
 import subprocess
 import sys
+import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -143,6 +145,40 @@ def test_eval_over_a_folder(tmp_path, capsys):
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines[0].startswith("method,cost,source,max_disp,seconds,bad0.5") and len(lines) == 4
     assert lines[-1].startswith("wta,ad,mean,")
+
+
+def test_eval_over_a_folder_reports_each_broken_scene_beside_the_others(tmp_path, capsys):
+    """A corrupt image and a scene without any ground truth do not lose the scores of the good scenes."""
+    from stereo_edu.data.io import write_pfm
+    from tests.test_samples import _write_scene
+
+    rng = np.random.default_rng(2)
+    (tmp_path / "ds").mkdir()
+    for name in ("A", "B", "C", "D"):
+        _write_scene(tmp_path / "ds" / name, rng, H=12, W=80)
+    (tmp_path / "ds" / "B" / "im1.png").write_bytes(b"garbage")
+    write_pfm(tmp_path / "ds" / "C" / "disp0GT.pfm", np.full((12, 80), np.inf, np.float32))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                         # no NumPy warning on the way
+        assert main(["eval", str(tmp_path / "ds"), "--method", "wta", "--json"]) == 1
+    captured = capsys.readouterr()
+    got = json.loads(captured.out)
+    assert [s["source"] for s in got["scenes"]] == ["A", "D"]
+    assert got["bad2"] == pytest.approx(np.mean([s["bad2"] for s in got["scenes"]]))
+    failed = {Path(f["source"]).name: f["error"] for f in got["failed"]}
+    assert "im1.png: not a readable image" in failed["B"]
+    assert "disp0GT.pfm: no pixel has ground truth" in failed["C"]
+    err = captured.err.strip().splitlines()
+    assert len(err) == 3 and err[-1].startswith("stereo-edu eval: 2 of 4 pairs failed")
+    assert all(str(tmp_path / "ds") in line for line in err)          # each names its scene
+    assert main(["eval", str(tmp_path / "ds"), "--method", "wta"]) == 1
+    out = capsys.readouterr().out
+    assert "2 of 4 pairs" in out and "mean" in out
+    _fails(["eval", str(tmp_path / "ds" / "C")], capsys, "no pixel has ground truth")   # one scene: status 2
+    for name in ("A", "D"):
+        (tmp_path / "ds" / name / "im0.png").write_bytes(b"")
+    assert main(["eval", str(tmp_path / "ds"), "--method", "wta"]) == 2
+    assert "none of its 4 pairs could be scored" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("method, cost", [("opencv-sgbm", "opencv"), ("best-classical", "ad-census")])

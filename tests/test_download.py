@@ -270,8 +270,44 @@ def test_fetch_eth3d_downloads_then_explains_7z(server, tmp_path):
         fetch("eth3d", tmp_path, url=base + "/e/", progress=False)
     assert (tmp_path / "eth3d" / "downloads" / "two_view_training_gt.7z").read_bytes() == b"7z-b"
     extracted = tmp_path / "mine"
-    (extracted / "delivery_area_1l").mkdir(parents=True)
+    scene = extracted / "delivery_area_1l"
+    scene.mkdir(parents=True)
+    for name in ("im0.png", "im1.png"):
+        (scene / name).write_bytes(_png(np.zeros((6, 9, 3), np.uint8)))
+    write_pfm(scene / "disp0GT.pfm", np.full((6, 9), 2.0, np.float32))
     assert fetch("eth3d", tmp_path, url=extracted) == extracted
+
+
+def test_fetch_refuses_a_folder_that_is_not_the_dataset(tmp_path):
+    """A foreign folder as --url: neither the archives nor the extracted scenes."""
+    foreign = tmp_path / "photos"
+    (foreign / "holiday").mkdir(parents=True)
+    (foreign / "holiday" / "beach.png").write_bytes(_png(np.zeros((4, 4, 3), np.uint8)))
+    for name in ("eth3d", "middlebury2001"):
+        with pytest.raises(ValueError, match=rf"photos: neither the {name} archives .* nor the extracted"):
+            fetch(name, tmp_path / "ds", url=foreign)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="neither the eth3d archives"):
+        fetch("eth3d", tmp_path / "ds", url=tmp_path / "empty")
+
+
+def test_a_kept_archive_from_another_url_is_fetched_again(server, tmp_path, rng):
+    """A bad --url leaves a broken archive behind; a new --url replaces it, and the error says what to do."""
+    base, handler = server
+    data, gt, _ = _middeval_zips(tmp_path, rng)
+    handler.files = {"/bad/" + data.name: b"not a zip", "/bad/" + gt.name: b"nor this",
+                     "/good/" + data.name: data.read_bytes(), "/good/" + gt.name: gt.read_bytes()}
+    want = (r"corrupt or unreadable zip archive.*copy kept from an earlier download: "
+            r"delete .*MiddEval3-data-Q\.zip \(or give another --url\)")
+    with pytest.raises(ValueError, match=want):
+        fetch("middlebury2014", tmp_path / "ds", url=base + "/bad/", progress=False)
+    kept = tmp_path / "ds" / "middlebury2014" / "downloads" / data.name
+    assert kept.read_bytes() == b"not a zip"
+    with pytest.raises(ValueError, match="copy kept"):                    # the same URL: the same copy
+        fetch("middlebury2014", tmp_path / "ds", url=base + "/bad/", progress=False)
+    folder = fetch("middlebury2014", tmp_path / "ds", url=base + "/good/", progress=False)
+    assert kept.read_bytes() == data.read_bytes()
+    assert load_middlebury_scene(folder / "Toy").left.shape == (6, 9, 3)
 
 
 def test_cli_download(server, tmp_path, rng, capsys):

@@ -466,6 +466,22 @@ def _sources(ds: Dataset, archives: list[Archive], url) -> list[str | Path]:
                      "give the folder holding them, or a list of paths")
 
 
+def _extracted(local: Path, ds: Dataset, res: str, archives: list[Archive]) -> Path:
+    """``local`` (or its ``ds.folder``) when it holds the extracted dataset: pairs the loaders read."""
+    from .samples import dataset_pairs
+
+    for candidate in (_result_folder(local, ds, res), local):
+        if _ready(candidate, ds.probe):
+            try:
+                dataset_pairs(candidate)
+            except ValueError:
+                continue
+            return candidate
+    raise ValueError(f"{local}: neither the {ds.name} archives ({', '.join(a.filename for a in archives)}) "
+                     f"nor the extracted dataset (no stereo pairs matching {ds.probe!r} there or in "
+                     f"{ds.folder.format(res=res)}/)")
+
+
 def _result_folder(root: Path, ds: Dataset, res: str) -> Path:
     folder = root / ds.folder.format(res=res)
     if not folder.is_dir() and folder.name.startswith("training"):
@@ -542,10 +558,7 @@ def fetch(name: str, dest_dir, *, url=None, resolution: str = "Q", progress: boo
     if url is not None and not isinstance(url, (list, tuple)) and not (isinstance(url, str) and _is_url(url)):
         local = Path(url)
         if local.is_dir() and not all((local / a.filename).is_file() for a in archives):
-            if not any(local.iterdir()):
-                raise ValueError(f"{local}: the folder is empty; expected the {ds.name} archives "
-                                 f"({', '.join(a.filename for a in archives)}) or the extracted dataset")
-            return local
+            return _extracted(local, ds, res, archives)
     if _ready(folder, ds.probe):
         return folder
     sources = _sources(ds, archives, url)
@@ -557,12 +570,23 @@ def fetch(name: str, dest_dir, *, url=None, resolution: str = "Q", progress: boo
                 raise FileNotFoundError(f"{source}: no such file (given as url= for {ds.name})")
             paths.append(source)
         else:
-            paths.append(download(source, root / "downloads" / archive.filename,
-                                  sha256=archive.sha256, progress=progress))
+            dest = root / "downloads" / archive.filename
+            stamp = dest.with_name(dest.name + ".url")       # where the kept copy came from
+            came_from = stamp.read_text().strip() if stamp.is_file() else None
+            if dest.is_file() and url is not None and came_from != source:
+                dest.unlink()                  # kept from another source: fetch the one asked for
+            paths.append(download(source, dest, sha256=archive.sha256, progress=progress))
+            stamp.write_text(source + "\n")
     if any(a.kind == "7z" for a in archives):
         raise _seven_zip_error(paths, root)
     for path in paths:
-        extract(path, root)
+        try:
+            extract(path, root)
+        except ValueError as e:
+            if path.parent != root / "downloads":
+                raise
+            raise ValueError(f"{e}; this is the copy kept from an earlier download: delete {path} (or give "
+                             "another --url) and run again") from None
     folder = _result_folder(root, ds, res)
     if not _ready(folder, ds.probe):
         raise ValueError(

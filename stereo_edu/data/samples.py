@@ -29,7 +29,8 @@ from .io import (
 )
 
 __all__ = ["BUNDLED", "StereoSample", "load_sample", "load_middlebury_scene", "load_middlebury_classic",
-           "load_kitti_frame", "load_sceneflow_pair", "sample_files", "sample_names", "iter_dataset"]
+           "load_kitti_frame", "load_sceneflow_pair", "sample_files", "sample_names", "iter_dataset",
+           "dataset_pairs"]
 
 #: The bundled real pairs: ``data/samples/`` of the repository (not in an installed wheel).
 BUNDLED = Path(__file__).resolve().parents[2] / "data" / "samples"
@@ -83,6 +84,8 @@ def _sample(name, left, right, disp_gt, nonocc, max_disp, calib) -> StereoSample
         raise ValueError(f"{name}: left {left.shape}, right {right.shape} and "
                          f"ground truth {disp_gt.shape} differ in size")
     valid = np.isfinite(disp_gt)
+    if not valid.any():
+        raise ValueError(f"{name}: no pixel has ground truth")
     if nonocc is not None:
         nonocc = nonocc & valid
     return StereoSample(name, left, right, disp_gt, valid, nonocc, int(max_disp), calib)
@@ -198,10 +201,10 @@ def load_middlebury_scene(folder) -> StereoSample:
     mask = folder / "mask0nocc.png"
     nonocc = read_nonocc_mask(mask) if mask.is_file() else None
     calib = read_calib(folder / "calib.txt") if (folder / "calib.txt").is_file() else None
-    if calib is not None:
-        max_disp = calib.ndisp
-    else:
-        max_disp = int(np.ceil(np.nanmax(np.where(np.isfinite(disp_gt), disp_gt, np.nan)))) + 1
+    finite = disp_gt[np.isfinite(disp_gt)]
+    if finite.size == 0:
+        raise ValueError(f"{folder / 'disp0GT.pfm'}: no pixel has ground truth (every value is inf or NaN)")
+    max_disp = calib.ndisp if calib is not None else int(np.ceil(finite.max())) + 1
     return _sample(folder.name, left, right, disp_gt, nonocc, max_disp, calib)
 
 
@@ -313,20 +316,43 @@ def _scene_folders(folder: Path, depth: int):
             yield from _scene_folders(sub, depth - 1)
 
 
-def _load_scene(folder: Path, kind: str):
-    if kind == "classic":
-        yield load_middlebury_classic(folder)
-    elif kind == "middeval3":
-        yield load_middlebury_scene(folder)
-    elif kind == "sceneflow":
-        yield load_sceneflow_pair(folder)
-    else:
-        version, frames = _kitti_frames(folder)
-        if not frames:
+def _scene_loaders(folder: Path, kind: str) -> list[tuple[str, object]]:
+    """``(name, load)`` of each pair of one scene folder (a KITTI folder holds many)."""
+    loader = {"classic": load_middlebury_classic, "middeval3": load_middlebury_scene,
+              "sceneflow": load_sceneflow_pair}.get(kind)
+    if loader is not None:
+        return [(str(folder), lambda: loader(folder))]
+    version, frames = _kitti_frames(folder)
+    if not frames:
+        def missing():
             raise ValueError(f"{folder}: a {version} training folder without ground truth in "
                              f"{_KITTI_LAYOUTS[version][2]}/ or {_KITTI_LAYOUTS[version][3]}/")
-        for frame in frames:
-            yield load_kitti_frame(folder, frame)
+        return [(str(folder), missing)]
+    return [(f"{folder}/{frame}", lambda frame=frame: load_kitti_frame(folder, frame)) for frame in frames]
+
+
+def dataset_pairs(folder) -> list[tuple[str, object]]:
+    """The pairs of :func:`iter_dataset`, unread: ``(name, load)`` with ``load()`` the
+    :class:`StereoSample`, so that one unreadable pair need not stop the others
+    (``stereo-edu eval`` reports it beside their scores).  ``name`` is the scene folder
+    (``FOLDER/FRAME`` for a KITTI frame), in the order :func:`iter_dataset` reads them."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: no such folder")
+    kind = _scene_kind(folder)
+    if kind is None and (folder / "im0.png").is_file():
+        kind = "middeval3"                           # load_middlebury_scene names the missing file
+    if kind is None and _kitti_frames(folder) is not None:
+        kind = "kitti"                               # a training folder without ground truth: say so
+    if kind is not None:
+        return _scene_loaders(folder, kind)
+    pairs = [pair for sub, kind in _scene_folders(folder, _MAX_DEPTH) for pair in _scene_loaders(sub, kind)]
+    if not pairs:
+        raise ValueError(f"{folder}: no stereo pairs with ground truth here (expected MiddEval3 scene "
+                         "folders with im0.png, im1.png, disp0GT.pfm, Scene Flow folders with left.png, "
+                         "right.png, disp.pfm, Middlebury 2001-2006 scene folders "
+                         "(view1/view5/disp1, im2/im6/disp2, ...), or a KITTI training folder)")
+    return pairs
 
 
 def iter_dataset(folder):
@@ -350,23 +376,5 @@ def iter_dataset(folder):
         Scene by scene in sorted order of their folder paths (KITTI frames in
         frame order), so the order never depends on the file system.
     """
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise FileNotFoundError(f"{folder}: no such folder")
-    kind = _scene_kind(folder)
-    if kind is None and (folder / "im0.png").is_file():
-        kind = "middeval3"                           # load_middlebury_scene names the missing file
-    if kind is None and _kitti_frames(folder) is not None:
-        kind = "kitti"                               # a training folder without ground truth: say so
-    if kind is not None:
-        yield from _load_scene(folder, kind)
-        return
-    found = False
-    for sub, kind in _scene_folders(folder, _MAX_DEPTH):
-        found = True
-        yield from _load_scene(sub, kind)
-    if not found:
-        raise ValueError(f"{folder}: no stereo pairs with ground truth here (expected MiddEval3 scene "
-                         "folders with im0.png, im1.png, disp0GT.pfm, Scene Flow folders with left.png, "
-                         "right.png, disp.pfm, Middlebury 2001-2006 scene folders "
-                         "(view1/view5/disp1, im2/im6/disp2, ...), or a KITTI training folder)")
+    for _, load in dataset_pairs(folder):
+        yield load()
