@@ -139,6 +139,13 @@ def check_number(name: str, value, lo: float, hi: float = np.inf, lo_open: bool 
     return float(value)
 
 
+def check_bool(name: str, value) -> bool:
+    """``value`` must be True or False (a NumPy bool too): text such as ``"no"`` would count as True."""
+    if not isinstance(value, bool | np.bool_):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
 def check_int(name: str, value, lo: int, hi: int, what: str) -> int:
     """An integer ``lo <= value <= hi``; ``what`` says in words what is expected."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not lo <= value <= hi:

@@ -190,7 +190,7 @@ def cmd_eval(args) -> int:
             disp = match(sample.left, sample.right, sample.max_disp, **options)
             seconds = time.perf_counter() - t
             scores = evaluate(disp, sample.disp_gt, valid=sample.valid, nonocc=sample.nonocc)
-        except (ValueError, OSError) as e:
+        except (ValueError, OSError, MemoryError) as e:
             if len(pairs) == 1:
                 raise                                # one pair: the usual one-line error, status 2
             failed.append({"source": name, "error": str(e)})
@@ -550,7 +550,7 @@ def main(argv: list[str] | None = None) -> int:
         return e.code
     try:
         return args.run(args)
-    except (ValueError, OSError) as e:
+    except (ValueError, OSError, MemoryError) as e:
         print(f"stereo-edu {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -14,8 +14,8 @@ import inspect
 
 import numpy as np
 
-from . import registry
-from ._checks import check_cost_images, check_int, check_pair
+from . import memory, registry
+from ._checks import check_cost_images, check_int, check_max_disp, check_pair
 from .ref import aggregate as ref_aggregate
 from .ref import cost as ref_cost
 from .ref import disparity as ref_disparity
@@ -189,6 +189,8 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
     raw = (left, right)
     left, right = check_pair(left, right)     # convert once; later checks are cheap on float32
     matcher = registry.get_matcher(method)
+    fusable = matcher is None and fuse and _fusable(raw, cost, method, subpixel, cost_params or {}, params)
+    _check_memory("fused" if fusable else method, left.shape[:2], check_max_disp(max_disp, left.shape[1]))
     if matcher is not None:
         given = [name for name, v in [("cost", cost), ("cost_params", cost_params), ("subpixel", subpixel),
                                       ("lr_check", lr_check)] if v]
@@ -197,7 +199,7 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
                              "does not apply (speckles and fill do)")
         registry.check_params(matcher, "method", method, params, skip=3)
         disp = matcher(*raw, max_disp, **params)    # as given: best-classical's fused pass wants uint8
-    elif fuse and _fusable(raw, cost, method, subpixel, cost_params or {}, params):
+    elif fusable:
         disp, disp_right = fused.ad_census_sgm(*raw, max_disp, **(cost_params or {}), **params)
         if lr_check:
             disp = ref_disparity.lr_check(disp, disp_right)
@@ -206,6 +208,19 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
         volume = aggregate(volume, left, right, method=method, **params)
         disp = select(volume, subpixel=subpixel, lr_check=lr_check)
     return refine(disp, left, speckles=speckles, fill=fill)
+
+
+def _check_memory(kind: str, shape: tuple[int, int], max_disp: int) -> None:
+    """Refuse, before any work, a match that would need more memory than the machine has."""
+    H, W = shape
+    fit = memory.largest_max_disp(kind, H, W, memory.available_bytes())
+    shrink = "a pair downscaled by 2 (and max_disp halved) needs about 1/8 of it"
+    fits = (f"max_disp {fit} or less would fit, or {shrink}" if fit >= 2 else f"{shrink}")
+    if kind not in ("fused", "opencv-sgbm"):
+        fits += "; opencv-sgbm and sgm on the ad-census cost need the least"
+    memory.check(memory.match_bytes(kind, H, W, max_disp),
+                 f"method {kind if kind != 'fused' else 'sgm (ad-census)'} on a {W}x{H} pair at "
+                 f"max_disp {max_disp}", fits)
 
 
 def _keywords(fn) -> set[str]:

@@ -50,6 +50,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from . import memory
 from ._checks import check_int, check_number, check_positive_int
 from .nn.disparity import disparity_loss, likelihood_loss
 from .nn.model import ModelConfig, StereoNet, load_checkpoint, save_checkpoint
@@ -644,6 +645,12 @@ def train(cfg: TrainConfig | None, out, *, resume: bool = False, progress: bool 
     from .learned import check_device
 
     device = torch.device(check_device(cfg.device))
+    if device.type == "cpu" and cfg.cost == "learned":
+        h, w = cfg.crop
+        memory.check(memory.train_bytes(cfg.crop, cfg.batch, cfg.max_disp, cfg.features),
+                     f"a training step on {cfg.batch} crop(s) of {h}x{w} at max_disp {cfg.max_disp} "
+                     f"with F = {cfg.features}",
+                     "a smaller --crop, --batch or --max-disp would fit")
     if ckpt is not None and device.type == "cuda" and "cuda" in extra["rng"]:
         torch.cuda.set_rng_state(extra["rng"]["cuda"], device)
     model.to(device).train()

@@ -31,7 +31,7 @@ import threading
 
 import numpy as np
 
-from .._checks import check_max_disp, check_pair, check_radius
+from .._checks import check_bool, check_max_disp, check_pair, check_radius
 from . import cost as _cost
 from . import sgm as _sgm
 from ._numba import available
@@ -168,8 +168,9 @@ def ad_census_sgm(left, right, max_disp: int, *, radius: int = 3, lambda_census:
     H, W, _ = left.shape
     p1 = _sgm._real(p1, "p1", 0.0)
     p2 = _sgm._real(p2, "p2", p1)
+    adaptive = check_bool("adaptive_p2", adaptive_p2)
     dirs = _sgm._directions(paths)
     grey = _sgm.grey_levels(left)                                # for adaptive P2
     use = np.array([r in dirs for r in ORDER])
     store = _scratch((H, W, max_disp))
-    return sgm_wta(*inputs, *tables, use, p1, p2, grey, bool(adaptive_p2), np.float32(1 / len(dirs)), store)
+    return sgm_wta(*inputs, *tables, use, p1, p2, grey, adaptive, np.float32(1 / len(dirs)), store)

@@ -16,7 +16,7 @@ import numbers
 
 import numpy as np
 
-from .._checks import as_image, check_volume
+from .._checks import as_image, check_bool, check_volume
 from ._numba import resolve
 from .cost import _grey
 
@@ -231,7 +231,7 @@ def sgm(cost: np.ndarray, left: np.ndarray | None = None, right: np.ndarray | No
     p2 = _real(p2, "p2", p1)
     dirs = _directions(paths)
     impl = resolve(impl, IMPLS, fallback="fast")
-    if adaptive_p2:
+    if check_bool("adaptive_p2", adaptive_p2):
         if left is None:
             raise ValueError("adaptive_p2=True needs the left image: pass left (H, W) or (H, W, 3)")
         left = as_image(left, "left")

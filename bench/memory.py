@@ -1,0 +1,87 @@
+"""Measure the peak memory of se.match per method, as the table stereo_edu.memory.MATCH_PEAK holds it.
+
+    python bench/memory.py
+
+For each method: the peak at two sizes, solved for ``volumes * D*H*W*4 + planes * H*W*4`` bytes and
+printed beside the table's entry.  NumPy's allocations are traced with tracemalloc, on crops of
+Motorcycle (250x370 at max_disp 32, 500x741 at 64); the networks and OpenCV allocate outside it, so
+their peak is the growth of a fresh process's peak resident size during the match, reset just
+before it (Linux's /proc/self/clear_refs; sizes in RESIDENT).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tracemalloc
+
+import numpy as np
+
+import stereo_edu as se
+from stereo_edu.memory import MATCH_PEAK
+
+SIZES = [(250, 370, 32), (500, 741, 64)]
+TRACED = {"wta": {"method": "wta"}, "box": {"method": "box"}, "guided": {"method": "guided"},
+          "sgm": {"method": "sgm"}, "bilateral": {"method": "bilateral"}, "cross": {"method": "cross"},
+          "fused": {"method": "sgm", "cost": "ad-census"}, "best-classical": {"method": "best-classical"}}
+#: The resident size grows in pages and pools, so these are measured on bigger pairs (Motorcycle
+#: tiled), two ranges at one size: the growth with D separates the volumes from the planes.
+RESIDENT = {"opencv-sgbm": [(2000, 3000, 128), (2000, 3000, 256)],
+            "two-stream": [(500, 741, 48), (500, 741, 96)],
+            "census+two-stream": [(500, 741, 48), (500, 741, 96)]}
+
+_RSS = """
+import sys, numpy as np, torch, stereo_edu as se
+torch.set_num_threads(2)
+h, w, D, method = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+s = se.load_sample("motorcycle")
+tile = lambda im: np.ascontiguousarray(np.tile(im, (h // im.shape[0] + 1, w // im.shape[1] + 1, 1))[:h, :w])
+left, right = tile(s.left), tile(s.right)
+se.match(left[:32, :64], right[:32, :64], 16, method=method)
+
+def status(key):                       # kB of /proc/self/status: VmRSS now, VmHWM the peak
+    for line in open("/proc/self/status"):
+        if line.startswith(key):
+            return int(line.split()[1]) * 1024
+
+with open("/proc/self/clear_refs", "w") as f:
+    f.write("5")                       # the peak so far := the size now (Linux)
+base = status("VmRSS:")
+se.match(left, right, D, method=method)
+print(status("VmHWM:") - base)
+"""
+
+
+def traced_peak(left, right, D, kw) -> int:
+    se.match(left[:40, :80], right[:40, :80], 8, **kw)              # compile and cache first
+    tracemalloc.start()
+    try:
+        se.match(left, right, D, **kw)
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def resident_peak(h, w, D, method) -> int:
+    done = subprocess.run([sys.executable, "-c", _RSS, str(h), str(w), str(D), method],
+                          capture_output=True, text=True, check=True)
+    return int(done.stdout.split()[-1])
+
+
+def main() -> None:
+    s = se.load_sample("motorcycle")
+    print(f"{'kind':18s} {'measured volumes':>17s} {'planes':>7s}   {'table volumes':>13s} {'planes':>7s}")
+    for kind in [*TRACED, *RESIDENT]:
+        peaks, rows = [], []
+        for h, w, D in RESIDENT.get(kind, SIZES):
+            left, right = np.ascontiguousarray(s.left[:h, :w]), np.ascontiguousarray(s.right[:h, :w])
+            peaks.append(traced_peak(left, right, D, TRACED[kind]) if kind in TRACED
+                         else resident_peak(h, w, D, kind))
+            rows.append([4 * h * w * D, 4 * h * w])
+        volumes, planes = np.linalg.solve(np.array(rows, float), np.array(peaks, float))
+        table = MATCH_PEAK[kind]
+        print(f"{kind:18s} {volumes:17.2f} {planes:7.1f}   {table[0]:13.2f} {table[1]:7.1f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

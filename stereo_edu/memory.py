@@ -1,0 +1,130 @@
+"""How much memory a job will need, and a clear refusal before it starts when the machine lacks it.
+
+A disparity search holds volumes of ``D x H x W`` numbers: a 3000x4000 pair at ``max_disp`` 256 is
+12 GiB per float32 volume before any method has run.  Without a check the job dies seconds later
+inside NumPy or torch with an allocation error that names one array, not the need.  Here
+
+* :func:`match_bytes` and :func:`train_bytes` estimate the peak of :func:`stereo_edu.match` and of
+  one training step from the sizes alone;
+* :func:`available_bytes` reads what the machine (or its cgroup) can still give;
+* :func:`check` compares the two and raises :class:`MemoryError` with the sizes, the need and
+  what would fit.
+
+The estimates are fits of measured peaks (``python bench/memory.py`` measures them again):
+NumPy's allocations through :mod:`tracemalloc` for the classical methods, the growth of the
+process's peak resident size for the networks and OpenCV.  ``tests/test_memory.py`` holds each within 30 % of
+the measured peak at two other sizes.  Set ``STEREO_EDU_MEMORY`` (bytes, or ``4G``, ``512M``) to
+check against another budget than the machine's.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+__all__ = ["MATCH_PEAK", "TRAIN_PEAK", "available_bytes", "match_bytes", "train_bytes", "check",
+           "largest_max_disp"]
+
+#: The peak of :func:`stereo_edu.match` by what runs, as ``(volumes, planes)``: multiples of one
+#: ``max_disp x H x W`` float32 volume and of one ``H x W`` float32 plane (images, maps, window
+#: sums).  Measured on crops of Motorcycle at 250x370 (``max_disp`` 32) and 500x741 (64); the
+#: cost (AD, census, ...) does not change them, nor do ``lr_check``, ``subpixel``, ``speckles``
+#: or ``fill``.  ``"fused"`` is the compiled AD-Census + SGM pass (``method="sgm",
+#: cost="ad-census"`` on uint8 images).  The networks are the shipped ones (F = 8, G = 4;
+#: the census windows), whose activations at full resolution dominate.
+MATCH_PEAK = {
+    "wta": (1.25, 6), "box": (2.0, 8), "guided": (2.0, 64), "sgm": (3.0, 17), "bilateral": (2.35, 101),
+    "cross": (2.0, 25), "fused": (1.0, 24), "best-classical": (1.0, 30), "opencv-sgbm": (0.0, 20),
+    "two-stream": (27.5, 0), "census+two-stream": (15.5, 0),
+}
+#: One training step of the shipped network (F = 8, G = 4, Adam) as ``(volumes, fixed bytes)``:
+#: volumes of ``batch x max_disp x H x W`` float32 for the activations kept for the backward
+#: pass, measured at crops of 128x256 and 256x512, batch 2.
+TRAIN_PEAK = (62.0, 170 * 2**20)
+_FIXED = 64 * 2**20                 # the interpreter, libraries and small buffers beside the job
+_UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
+
+
+def _parse_bytes(text: str) -> int:
+    m = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*([KMGT]?)i?B?\s*", text, re.IGNORECASE)
+    if m is None:
+        raise ValueError(f"STEREO_EDU_MEMORY must be a size such as 4G, 512M or 1000000, got {text!r}")
+    return int(float(m[1]) * _UNITS[m[2].upper()])
+
+
+def _cgroup_room() -> int | None:
+    """What the cgroup (a container's limit) still allows, if it sets one."""
+    for limit, used in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+                        ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
+                         "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
+        try:
+            cap = Path(limit).read_text().strip()
+            if cap == "max" or int(cap) >= 2**60:
+                return None
+            return int(cap) - int(Path(used).read_text().strip())
+        except (OSError, ValueError):
+            continue
+    return None
+
+
+def available_bytes() -> int:
+    """Bytes this process may still allocate: ``STEREO_EDU_MEMORY`` if set, else the smaller of the
+    system's available memory (``MemAvailable`` of ``/proc/meminfo``) and the cgroup's room."""
+    budget = os.environ.get("STEREO_EDU_MEMORY")
+    if budget:
+        return _parse_bytes(budget)
+    room = []
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                room.append(int(line.split()[1]) * 1024)
+    except OSError:
+        pass
+    if not room and hasattr(os, "sysconf"):
+        try:
+            room.append(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        except (ValueError, OSError):
+            pass
+    cgroup = _cgroup_room()
+    if cgroup is not None:
+        room.append(cgroup)
+    return min(room) if room else 2**62                     # unknown: assume it fits
+
+
+def match_bytes(kind: str, height: int, width: int, max_disp: int) -> int:
+    """Estimated peak bytes of :func:`stereo_edu.match` for ``kind`` (a key of :data:`MATCH_PEAK`;
+    a method without a measured entry counts as ``"sgm"``, the largest classical one)."""
+    volumes, planes = MATCH_PEAK.get(kind, MATCH_PEAK["sgm"])
+    plane = 4 * height * width
+    return int(volumes * plane * max_disp + planes * plane + _FIXED)
+
+
+def largest_max_disp(kind: str, height: int, width: int, budget: int) -> int:
+    """The largest ``max_disp`` whose :func:`match_bytes` fits ``budget`` (0 if none does)."""
+    volumes, planes = MATCH_PEAK.get(kind, MATCH_PEAK["sgm"])
+    plane = 4 * height * width
+    if volumes == 0:
+        return 0 if planes * plane + _FIXED > budget else 2**31 - 1
+    return max(0, int((budget - _FIXED - planes * plane) // (volumes * plane)))
+
+
+def train_bytes(crop: tuple[int, int], batch: int, max_disp: int, features: int = 8) -> int:
+    """Estimated peak bytes of one training step on ``batch`` crops (the activations scale with F)."""
+    volumes, fixed = TRAIN_PEAK
+    return int(volumes * max(1.0, features / 8) * 4 * batch * crop[0] * crop[1] * max_disp + fixed + _FIXED)
+
+
+def check(need: int, job: str, fits: str) -> None:
+    """Raise :class:`MemoryError` when ``need`` bytes exceed :func:`available_bytes`.
+
+    ``job`` says what would run (with its sizes), ``fits`` what would fit instead.
+    """
+    room = available_bytes()
+    if need > room:
+        raise MemoryError(f"{job} needs about {_size(need)} and this machine has {_size(room)} "
+                          f"available; {fits}")
+
+
+def _size(n: int) -> str:
+    return f"{n / 2**30:.1f} GiB" if n >= 2**30 else f"{n / 2**20:.0f} MiB"
