@@ -174,6 +174,9 @@ _EVAL_KEYS = ("bad0.5", "bad1", "bad2", "bad4", "epe", "rms", "d1", "density")
 def _eval_pairs(source) -> list:
     """``(name, load)``: a named sample or one scene folder, else every pair of a dataset folder."""
     path = Path(source)
+    if path.is_file():
+        raise ValueError(f"{source} is a file; eval takes a sample name (stereo-edu list), a scene folder "
+                         "or a folder of scenes")
     if source in sample_names() or (path / "im0.png").is_file() or not path.exists():
         return [(str(source), lambda: load_sample(source))]
     return dataset_pairs(path)

@@ -12,9 +12,9 @@ inside NumPy or torch with an allocation error that names one array, not the nee
 
 The estimates are fits of measured peaks (``python bench/memory.py`` measures them again):
 NumPy's allocations through :mod:`tracemalloc` for the classical methods, the growth of the
-process's peak resident size for the networks and OpenCV.  ``tests/test_memory.py`` holds each within 30 % of
-the measured peak at two other sizes.  Set ``STEREO_EDU_MEMORY`` (bytes, or ``4G``, ``512M``) to
-check against another budget than the machine's.
+process's peak resident size for the networks and OpenCV.  ``tests/test_memory.py`` holds each
+within 30 % of the measured peak at two other sizes.  Set ``STEREO_EDU_MEMORY`` (bytes, or
+``4G``, ``512M``) to check against another budget than the machine's.
 """
 
 from __future__ import annotations

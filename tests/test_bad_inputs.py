@@ -67,6 +67,7 @@ CLI = [  # (argv with {d} for the user's folder, what the one line must say)
     ("match {d}/left.png {d}/right.png --max-disp 8 -o {d}/o.pfm --method two-stream --checkpoint "
      "{d}/notes.txt", "notes.txt"),
     ("eval {d}/empty --method box", "no stereo pairs with ground truth here"),
+    ("eval {d}/left.png --method box", "left.png is a file; eval takes a sample name"),
     ("train --out {d}/run --crop 10x10 --steps 1", "crop"),
     ("train --out {d}/run --device cuda:7 --steps 1", "cuda"),
     ("interpolate {d}/nothing.pt {d}/inf.pt --alpha 0.5 -o {d}/x.pt", "nothing.pt"),

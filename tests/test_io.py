@@ -176,6 +176,19 @@ def test_16_bit_pairs_score_like_their_arrays(tmp_path):
     assert abs(score(files) - score(eight)) < 1.0                      # 12 bits: the 8-bit result, not worse
 
 
+def test_a_grey_view_beside_a_colour_one_makes_both_grey(tmp_path, rng):
+    colour = rng.integers(0, 256, (5, 7, 3), dtype=np.uint8)
+    Image.fromarray(colour).save(tmp_path / "c.png")
+    Image.fromarray(colour[..., 1]).save(tmp_path / "g.png")
+    left, right = read_pair(tmp_path / "c.png", tmp_path / "g.png")
+    luma = np.round(colour.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32))
+    np.testing.assert_array_equal(left[..., 0], luma.astype(np.uint8))
+    assert all((im == im[..., :1]).all() for im in (left, right))       # one channel, repeated
+    np.testing.assert_array_equal(right[..., 0], colour[..., 1])
+    both = read_pair(tmp_path / "c.png", tmp_path / "c.png")
+    np.testing.assert_array_equal(both[0], colour)                     # two colour views stay colour
+
+
 def test_read_pair_of_8_bit_files_is_unchanged(tmp_path):
     Image.fromarray(np.full((3, 4), 9, np.uint8)).save(tmp_path / "a.png")
     left, right = read_pair(tmp_path / "a.png", tmp_path / "a.png")
@@ -229,7 +242,7 @@ def test_calib(tmp_path):
     (CALIB.replace("ndisp=70\n", ""), "missing ndisp"),
     (CALIB.replace("[999.421 0 294.182; ", "[999.421 0; "), "cam0 must be a 3x3 matrix"),
     (CALIB.replace("doffs=32.778", "doffs 32.778"), "line 3 is not key=value"),
-    (CALIB.replace("baseline=193.001", "baseline=abc"), "could not convert"),
+    (CALIB.replace("baseline=193.001", "baseline=abc"), "baseline must be a number, got 'abc'"),
     (CALIB.replace("doffs=32.778", "doffs=nan"), "doffs must be a finite number, got 'nan'"),
     (CALIB.replace("baseline=193.001", "baseline=-193"), r"baseline must be > 0 .*got '-193'"),
     (CALIB.replace("baseline=193.001", "baseline=0"), "baseline must be > 0"),

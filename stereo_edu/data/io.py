@@ -287,12 +287,17 @@ def _read_png16(path) -> np.ndarray | None:
 def read_pair(left, right) -> tuple[np.ndarray, np.ndarray]:
     """Read a stereo pair's two image files, ready for :func:`stereo_edu.match`.
 
-    Two 8-bit files come back as uint8 (:func:`read_image`).  When either is 16-bit, both come
+    Two 8-bit files come back as uint8 (:func:`read_image`); when one is grey and the other colour,
+    both come back grey (luma), so that the cost compares like with like.  When either is 16-bit, both come
     back as float32 in [0, 1], divided by ``2**bits - 1`` for the bits the pair's 16-bit data
     use (at least 8): a 12-bit pair stored in 16-bit PNGs keeps its 4096 levels and the
     contrast an 8-bit pair of the same scene would have, and both views get the same scale.
     """
     images = [read_image(left), read_image(right)]
+    grey = [bool((im[..., 0] == im[..., 1]).all() and (im[..., 1] == im[..., 2]).all()) for im in images]
+    if grey[0] != grey[1]:                      # one grey view: match both in grey, not colour to grey
+        images = [np.repeat(np.round(im.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32))
+                            .astype(im.dtype)[..., None], 3, axis=2) for im in images]
     if all(im.dtype == np.uint8 for im in images):
         return images[0], images[1]
     peak = max(int(im.max()) for im in images if im.dtype == np.uint16)
@@ -361,10 +366,14 @@ def read_calib(path) -> Calib:
     missing = [k for k in required if k not in values]
     if missing:
         raise ValueError(f"{path}: missing {', '.join(missing)}")
-    try:
-        number = {k: float(values[k]) for k in values if k not in ("cam0", "cam1")}
-    except ValueError as e:
-        raise ValueError(f"{path}: {e}") from None
+    number = {}
+    for k in values:
+        if k in ("cam0", "cam1"):
+            continue
+        try:
+            number[k] = float(values[k])
+        except ValueError:
+            raise ValueError(f"{path}: {k} must be a number, got {values[k]!r}") from None
     for key, value in number.items():
         if not np.isfinite(value):
             raise ValueError(f"{path}: {key} must be a finite number, got {values[key]!r}")
