@@ -1,7 +1,8 @@
 """The ``stereo-edu`` command: match, eval, compare, demo, download, train, interpolate, list.
 
 Bad arguments and unreadable files end with exit status 2 and one line on
-stderr, never a traceback.
+stderr, never a traceback.  ``eval`` over a folder scores every pair it can and
+exits 1 when some could not be scored (each named on stderr).
 """
 
 from __future__ import annotations
@@ -439,7 +440,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("eval", help="score a method on a pair with ground truth")
     e.add_argument("source", help="a sample name (stereo-edu list), a MiddEval3 scene folder, a folder of "
-                                  "scenes (MiddEval3/trainingQ) or a KITTI training folder")
+                                  "scenes (MiddEval3/trainingQ) or a KITTI training folder; exit status 1 "
+                                  "when some pairs of a folder could not be scored")
     _add_match_flags(e)
     e.add_argument("--json", action="store_true", help="print the metrics as JSON (mean and per pair)")
     e.add_argument("--csv", action="store_true", help="print one CSV row per pair and the mean")
