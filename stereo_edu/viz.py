@@ -1,4 +1,4 @@
-"""Figures: disparity colour maps, KITTI-style error maps, comparison panels.
+"""Figures: disparity colour maps, KITTI-style error maps, comparison panels, the paper's pipeline.
 
 Figures are built on :class:`matplotlib.figure.Figure` without pyplot, so the
 library never touches a global figure or a GUI backend; a notebook shows a
@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 from ._checks import as_image, check_disp
 
 __all__ = ["colorize_disp", "error_image", "plot_panel", "plot_comparison", "check_figure_path",
-           "ERROR_BINS"]
+           "plot_pipeline", "ERROR_BINS", "PIPELINE"]
 
 #: KITTI devkit's error colours: ``(low, high, (R, G, B))`` for the normalised
 #: error ``min(|e| / 3, 20 |e| / d_gt)``, so 1 is the D1 threshold.
@@ -210,4 +210,79 @@ def plot_comparison(left, disp_gt, estimates: dict, max_disp: float, *, nonocc=N
         _show(axes[row, 1], error_image(disp, disp_gt, nonocc=nonocc), f"{name}: error"
               + (" (occluded pixels dimmed)" if nonocc is not None else ""))
         _error_colorbar(fig, axes[row, 1])
+    return fig
+
+
+# ------------------------------------------------------------------------- the paper's pipeline
+
+#: The network of Yu et al. stage by stage: ``(stage, the paper's section and its equations, tables
+#: or steps, chapter, torch module, NumPy twin)``, the names importable as written
+#: (``tests/test_viz.py`` imports each).  Sections are the paper's: A1-A3 matching cost
+#: computation, B1-B2 cost aggregation, C disparity computation.
+PIPELINE = (
+    ("Siamese features", "A1: Table 1", 4, "stereo_edu.nn.features.FeatureExtractor",
+     "stereo_edu.ref.features.feature_extractor"),
+    ("feature volume", "A2: Eq. (1), Fig. 3", 4, "stereo_edu.nn.volume.feature_volume",
+     "stereo_edu.ref.volume.feature_volume"),
+    ("3-D encoder-decoder", "A3: Eq. (2), Table 2", 4, "stereo_edu.nn.cost_net.CostNet",
+     "stereo_edu.ref.cost_net.cost_net"),
+    ("proposal stream", "B1: Eqs. (3)-(4), Alg. 1 steps 1-4", 5,
+     "stereo_edu.nn.two_stream.ProposalStream", "stereo_edu.ref.two_stream.proposals"),
+    ("guidance stream", "B2: Alg. 1 steps 5-7", 5, "stereo_edu.nn.two_stream.GuidanceStream",
+     "stereo_edu.ref.two_stream.guidance"),
+    ("fusion", "B2: Eq. (5), Alg. 1 steps 8-9", 5, "stereo_edu.nn.two_stream.fuse",
+     "stereo_edu.ref.two_stream.fuse"),
+    ("soft-argmin", "C: Eq. (6)", 3, "stereo_edu.nn.disparity.soft_argmin",
+     "stereo_edu.ref.disparity.soft_argmin"),
+    ("L1 loss", "C: Eq. (7)", 6, "stereo_edu.nn.disparity.disparity_loss",
+     "stereo_edu.ref.disparity.disparity_loss"),
+)
+
+
+def plot_pipeline(*, figsize=(16.5, 6)) -> Figure:
+    """The paper's network as boxes and arrows, each box labelled with :data:`PIPELINE`'s paper
+    reference, chapter and torch module (the NumPy twin has the same name under ``ref``)."""
+    from matplotlib.patches import FancyBboxPatch
+
+    fig = Figure(figsize=figsize)
+    ax = fig.add_axes((0, 0, 1, 1))
+    ax.set_xlim(0, 16.5)
+    ax.set_ylim(0, 6)
+    ax.set_axis_off()
+    stage = {name: (paper, chapter, torch_name) for name, paper, chapter, torch_name, _ in PIPELINE}
+    # the centre of each box: the cost path on the top row, the guidance below it, the loss last
+    where = {"Siamese features": (2.3, 4.8), "feature volume": (5.2, 4.8),
+             "3-D encoder-decoder": (8.1, 4.8), "proposal stream": (11.0, 4.8),
+             "guidance stream": (11.0, 2.6), "fusion": (13.9, 3.7), "soft-argmin": (13.9, 1.2),
+             "L1 loss": (10.6, 0.8)}
+    colour = {3: "#fde0c5", 4: "#d7e8f6", 5: "#d9f0d3", 6: "#eadcf0"}
+    w, h = 2.2, 1.2
+    for name, (x, y) in where.items():
+        paper, chapter, torch_name = stage[name]
+        ax.add_patch(FancyBboxPatch((x - w / 2, y - h / 2), w, h, boxstyle="round,pad=0.04",
+                                    facecolor=colour[chapter], edgecolor="0.3"))
+        module = torch_name.removeprefix("stereo_edu.")
+        ax.text(x, y + 0.32, name, ha="center", va="center", fontsize=9.5, weight="bold")
+        ax.text(x, y + 0.02, paper, ha="center", va="center", fontsize=8)
+        ax.text(x, y - 0.3, f"ch. {chapter}: {module}", ha="center", va="center", fontsize=7,
+                family="monospace")
+    for x, y, text in ((0.55, 4.8, "left, right\nimages"), (0.55, 2.6, "left image\n(reference)"),
+                       (15.95, 1.2, "disparity"), (8.5, 0.8, "ground\ntruth")):
+        ax.text(x, y, text, ha="center", va="center", fontsize=9, style="italic")
+
+    def arrow(a, b, text=""):
+        ax.annotate("", xy=b, xytext=a, arrowprops=dict(arrowstyle="->", color="0.25", lw=1.3))
+        if text:
+            vertical = a[0] == b[0]
+            x, y = (a[0] + b[0]) / 2, (a[1] + b[1]) / 2
+            ax.text(x + 0.12 if vertical else x, y if vertical else y + 0.14, text,
+                    ha="left" if vertical else "center", va="center", fontsize=10)
+
+    for a, b, text in [((1.05, 4.8), (1.2, 4.8), ""), ((3.4, 4.8), (4.1, 4.8), "$B, S$"),
+                       ((6.3, 4.8), (7.0, 4.8), "$F$"), ((9.2, 4.8), (9.9, 4.8), "$C_0$"),
+                       ((1.2, 2.6), (9.9, 2.6), ""), ((12.1, 4.5), (12.8, 4.05), "$C_p$"),
+                       ((12.1, 2.9), (12.8, 3.35), "$G$"), ((13.9, 3.1), (13.9, 1.8), "$C_a$"),
+                       ((15.0, 1.2), (15.5, 1.2), ""), ((12.8, 1.0), (11.7, 0.85), ""),
+                       ((9.0, 0.8), (9.5, 0.8), "")]:
+        arrow(a, b, text)
     return fig

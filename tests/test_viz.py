@@ -35,3 +35,20 @@ def test_panel_saves(tmp_path):
     assert len([ax for ax in fig.axes if ax.images]) == 6
     fig.savefig(tmp_path / "p.png")
     assert (tmp_path / "p.png").stat().st_size > 1000
+
+
+def test_the_pipeline_names_importable_modules_and_draws_every_stage():
+    import importlib
+
+    from stereo_edu.viz import PIPELINE, plot_pipeline
+
+    for stage, paper, chapter, torch_name, numpy_name in PIPELINE:
+        for dotted in (torch_name, numpy_name):
+            module, attr = dotted.rsplit(".", 1)
+            assert callable(getattr(importlib.import_module(module), attr)), dotted
+        assert numpy_name.replace(".ref.", ".nn.").rsplit(".", 1)[0] == torch_name.rsplit(".", 1)[0], stage
+        assert chapter in range(9) and ("Eq." in paper or "Table" in paper or "Alg. 1" in paper)
+    texts = [t.get_text() for t in plot_pipeline().axes[0].texts]
+    for stage, paper, chapter, torch_name, _ in PIPELINE:
+        assert stage in texts and paper in texts
+        assert f"ch. {chapter}: {torch_name.removeprefix('stereo_edu.')}" in texts
