@@ -254,7 +254,6 @@ def _free_path(path: Path) -> Path:
 
 def cmd_demo(args) -> int:
     from .peers import opencv_sgbm
-    from .ref.disparity import fill_holes
     from .viz import check_figure_path
 
     out = check_figure_path(args.out or _free_path(Path("stereo-edu-demo.png")), "--out", "the demo",
@@ -276,7 +275,7 @@ def cmd_demo(args) -> int:
     best = BEST_CLASSICAL
     runs["best classical"] = lambda: match(s.left, s.right, s.max_disp, method="best-classical")
     runs["opencv-sgbm"] = lambda: opencv_sgbm(s.left, s.right, s.max_disp)
-    runs["opencv-sgbm + fill"] = lambda: fill_holes(opencv_sgbm(s.left, s.right, s.max_disp))
+    runs["opencv-sgbm + fill"] = lambda: match(s.left, s.right, s.max_disp, method="opencv-sgbm", fill=True)
     rows, estimates = [], {}
     for name, run in runs.items():
         t = time.perf_counter()
