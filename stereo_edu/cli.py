@@ -1,4 +1,4 @@
-"""The ``stereo-edu`` command: match, eval, compare, demo, download, train, interpolate, list.
+"""The ``stereo-edu`` command: match, eval, compare, demo, download, train, interpolate, rectify, list.
 
 Bad arguments and unreadable files end with exit status 2 and one line on
 stderr, never a traceback.  ``eval`` over a folder scores every pair it can and
@@ -365,6 +365,45 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_rectify(args) -> int:
+    from .data.io import write_image
+    from .rectify import (
+        match_features,
+        read_stereo_calib,
+        rectify_calibrated,
+        rectify_uncalibrated,
+        suggest_max_disp,
+        vertical_offsets,
+    )
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"-o {out} exists and is not a folder")
+    if not out.parent.is_dir():
+        raise FileNotFoundError(f"-o {out}: folder {out.parent} does not exist")
+    targets = {"-o DIR/left.png": out / "left.png", "-o DIR/right.png": out / "right.png"}
+    _check_writes(targets, [args.left, args.right, args.calib], args.force)
+    calib = read_stereo_calib(args.calib) if args.calib is not None else None
+    left, right = read_pair(args.left, args.right)
+    if left.shape != right.shape:
+        raise ValueError(f"left and right must have the same size, got {left.shape[1]}x{left.shape[0]} and "
+                         f"{right.shape[1]}x{right.shape[0]}")
+    before = match_features(left, right)
+    done = rectify_calibrated(left, right, calib) if calib is not None else \
+        rectify_uncalibrated(left, right, matches=before)
+    out.mkdir(exist_ok=True)
+    write_image(targets["-o DIR/left.png"], done.left)
+    write_image(targets["-o DIR/right.png"], done.right)
+    rows = lambda m: np.abs(vertical_offsets(m))  # noqa: E731
+    how = "calibrated" if calib else "uncalibrated"
+    print(f"{len(before)} feature matches; rows differ by {np.median(rows(before)):.2f} px (median, 90 %: "
+          f"{np.quantile(rows(before), 0.9):.2f}) before and {np.median(rows(done.matches)):.2f} px "
+          f"(90 %: {np.quantile(rows(done.matches), 0.9):.2f}) after, {how}")
+    print(f"{targets['-o DIR/left.png']}, {targets['-o DIR/right.png']}: try --max-disp "
+          f"{suggest_max_disp(done.matches)}")
+    return 0
+
+
 def cmd_interpolate(args) -> int:
     from .train import interpolate
 
@@ -528,6 +567,19 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--device", help="cpu (default), cuda, cuda:1, ...")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(run=cmd_train)
+
+    rc = sub.add_parser("rectify", help="rectify a pair of your own, calibrated or not",
+                        description="Rectify LEFT and RIGHT into DIR/left.png and DIR/right.png: with "
+                                    "--calib (JSON: K0, K1, R, T, optional D0, D1) by cv2.stereoRectify, "
+                                    "without it from feature matches (fundamental matrix by RANSAC, "
+                                    "Hartley's homographies). Prints the rows' offset before and after, and "
+                                    "a max_disp.")
+    rc.add_argument("left", help="left (reference) image")
+    rc.add_argument("right", help="right image")
+    rc.add_argument("--calib", help="a JSON calibration (stereo_edu.rectify.read_stereo_calib)")
+    rc.add_argument("-o", "--out", required=True, help="folder for left.png and right.png")
+    rc.add_argument("--force", action="store_true", help="replace left.png / right.png already in --out")
+    rc.set_defaults(run=cmd_rectify)
 
     ip = sub.add_parser("interpolate", help="blend a network with its fine-tuned copy, weight by weight",
                         description="Write (1 - alpha) * PARENT + alpha * CHILD, weight by weight, for the "

@@ -33,7 +33,7 @@ from ..geometry import disparity_to_depth
 
 __all__ = [
     "read_pfm", "write_pfm", "read_kitti_disp", "write_kitti_disp", "read_middlebury_disp",
-    "read_nonocc_mask", "read_image", "read_pair", "read_calib", "Calib", "write_ply",
+    "read_nonocc_mask", "read_image", "read_pair", "write_image", "read_calib", "Calib", "write_ply",
 ]
 
 #: The header: magic, width, height, scale, each line ended by one whitespace (CRLF counts as one).
@@ -194,6 +194,17 @@ def _png_bytes(array: np.ndarray) -> bytes:
     buf = io.BytesIO()
     Image.fromarray(array).save(buf, format="PNG")
     return buf.getvalue()
+
+
+def write_image(path, image) -> None:
+    """Write a uint8 ``(H, W)`` or ``(H, W, 3)`` image as PNG, atomically (the suffix must be .png)."""
+    path = Path(path)
+    image = np.asarray(image)
+    if path.suffix.lower() != ".png":
+        raise ValueError(f"{path}: write_image writes PNG; name the file *.png")
+    if image.dtype != np.uint8 or image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
+        raise ValueError(f"image must be uint8 (H, W) or (H, W, 3), got {image.dtype} {image.shape}")
+    _atomic_write(path, _png_bytes(np.ascontiguousarray(image)))
 
 
 def read_middlebury_disp(path, scale: float) -> np.ndarray:

@@ -1,0 +1,253 @@
+"""Rectifying a pair of your own: the check to make first, calibrated and uncalibrated rectification,
+and a ``max_disp`` read from the matches.
+
+Every matcher of this library assumes a *rectified* pair: a scene point lies on the same row in both
+views, ``left[y, x]`` matching ``right[y, x - d]`` with ``d >= 0``.  Two photographs taken by hand are
+not: the second camera is rotated a little, and the rows disagree by pixels.
+
+* :func:`match_features` finds SIFT matches between the views (OpenCV), and :func:`vertical_offsets`
+  their row differences: the first check to make, before and after rectifying.
+* :func:`rectify_calibrated` uses a calibration (intrinsics, distortion, the rotation ``R`` and
+  translation ``T`` between the cameras: :func:`read_stereo_calib`) with ``cv2.stereoRectify``.
+* :func:`rectify_uncalibrated` needs only the images: the fundamental matrix from the matches by
+  RANSAC, then ``cv2.stereoRectifyUncalibrated`` (Hartley's homographies), shifted so that the
+  disparities of the matches are >= 0.
+* :func:`suggest_max_disp` reads a search range from the rectified matches.
+* :func:`rotate_view` makes an unrectified pair from a rectified one by a known rotation of the
+  second camera: the test case of chapter 8, where the answer is known.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ._checks import check_pair
+
+__all__ = ["Matches", "Rectified", "StereoCalib", "match_features", "vertical_offsets", "suggest_max_disp",
+           "rectify_uncalibrated", "rectify_calibrated", "read_stereo_calib", "rotate_view", "MIN_MATCHES"]
+
+#: Fewer matches than this cannot give a fundamental matrix worth trusting.
+MIN_MATCHES = 30
+
+
+@dataclass(frozen=True)
+class Matches:
+    """Feature matches: ``left[i]`` and ``right[i]`` are ``(x, y)`` of one scene point in each view."""
+
+    left: np.ndarray
+    right: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.left)
+
+
+@dataclass(frozen=True)
+class Rectified:
+    """A rectified pair (uint8 RGB), its feature matches moved with it, and what made it: the two
+    homographies (uncalibrated) or the two 3x4 projection matrices of the rectified cameras
+    (calibrated: ``P1[0, 3] = -f B``, so depth is ``f B / d``)."""
+
+    left: np.ndarray
+    right: np.ndarray
+    matches: Matches
+    homographies: tuple[np.ndarray, np.ndarray] | None = None
+    projections: tuple[np.ndarray, np.ndarray] | None = None
+
+
+@dataclass(frozen=True)
+class StereoCalib:
+    """Intrinsics ``K0``, ``K1`` (3x3), distortion ``D0``, ``D1`` (OpenCV's order, zeros if none) and
+    the pose of camera 1 in camera 0's frame: ``X1 = R X0 + T``."""
+
+    K0: np.ndarray
+    D0: np.ndarray
+    K1: np.ndarray
+    D1: np.ndarray
+    R: np.ndarray
+    T: np.ndarray
+
+
+def _uint8(image: np.ndarray) -> np.ndarray:
+    return np.round(image * 255).astype(np.uint8) if image.dtype != np.uint8 else image
+
+
+def _grey(image: np.ndarray) -> np.ndarray:
+    import cv2
+
+    image = _uint8(image)
+    return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
+
+
+def match_features(left, right, *, max_features: int = 8000, ratio: float = 0.75) -> Matches:
+    """SIFT matches between the two views that pass Lowe's ratio test, each keypoint used once.
+
+    Raises ValueError when fewer than :data:`MIN_MATCHES` are found (too little texture, or not
+    the same scene).
+    """
+    import cv2
+
+    left, right = check_pair(left, right)
+    sift = cv2.SIFT_create(nfeatures=max_features)
+    kl, dl = sift.detectAndCompute(_grey(left[..., 0] if left.shape[2] == 1 else left), None)
+    kr, dr = sift.detectAndCompute(_grey(right[..., 0] if right.shape[2] == 1 else right), None)
+    pairs = []
+    if dl is not None and dr is not None and len(kl) >= 2 and len(kr) >= 2:
+        for two in cv2.BFMatcher(cv2.NORM_L2).knnMatch(dl, dr, k=2):
+            if len(two) == 2 and two[0].distance < ratio * two[1].distance:
+                pairs.append(two[0])
+    best = {}
+    for m in sorted(pairs, key=lambda m: m.distance):           # one match per right keypoint
+        best.setdefault(m.trainIdx, m)
+    pairs = list(best.values())
+    if len(pairs) < MIN_MATCHES:
+        raise ValueError(f"left and right: only {len(pairs)} feature matches (need {MIN_MATCHES}); "
+                         "too little texture, or not two views of one scene")
+    pl = np.array([kl[m.queryIdx].pt for m in pairs], np.float64)
+    pr = np.array([kr[m.trainIdx].pt for m in pairs], np.float64)
+    return Matches(pl, pr)
+
+
+def vertical_offsets(matches: Matches) -> np.ndarray:
+    """``y_left - y_right`` of every match: all near 0 on a rectified pair."""
+    return matches.left[:, 1] - matches.right[:, 1]
+
+
+def suggest_max_disp(matches: Matches, *, quantile: float = 0.99, multiple: int = 16) -> int:
+    """A ``max_disp`` covering the ``quantile`` of the matches' disparities ``x_left - x_right``, with a
+    margin of 10 %, rounded up to a ``multiple`` (at least one multiple).
+
+    Raises ValueError when most disparities are negative: the views are swapped.
+    """
+    d = matches.left[:, 0] - matches.right[:, 0]
+    if np.median(d) < 0:
+        raise ValueError(f"the matches' disparities are mostly negative (median {np.median(d):.1f} px): "
+                         "the left and right images seem swapped")
+    top = float(np.quantile(d, quantile)) * 1.1
+    return int(max(multiple, multiple * np.ceil(top / multiple)))
+
+
+def _move(matches: Matches, h_left: np.ndarray, h_right: np.ndarray) -> Matches:
+    import cv2
+
+    move = lambda p, h: cv2.perspectiveTransform(p[None].astype(np.float64), h)[0]  # noqa: E731
+    return Matches(move(matches.left, h_left), move(matches.right, h_right))
+
+
+def rectify_uncalibrated(left, right, *, matches: Matches | None = None,
+                         ransac_threshold: float = 1.0) -> Rectified:
+    """Rectify a pair from its images alone (Hartley's method through OpenCV).
+
+    The fundamental matrix comes from the feature matches by RANSAC; ``cv2.stereoRectifyUncalibrated``
+    gives a homography per view that makes the epipolar lines rows; the right one is then shifted
+    along the rows so that the 1st percentile of the matches' disparities is 0.
+
+    Raises ValueError for too few matches or inliers, and for a degenerate pair: views that differ
+    by a rotation only, or a planar scene, where one homography explains every match and no
+    depth can be recovered.
+    """
+    import cv2
+
+    left_f, right_f = check_pair(left, right)
+    matches = match_features(left, right) if matches is None else matches
+    H, W = left_f.shape[:2]
+    homography, on_plane = cv2.findHomography(matches.left, matches.right, cv2.RANSAC, ransac_threshold)
+    if homography is not None and on_plane.mean() > 0.9:
+        raise ValueError(f"left and right: one homography explains {on_plane.mean():.0%} of the "
+                         f"{len(matches)} matches: the views differ by a rotation only, or the scene is a "
+                         "plane, so there is no parallax to rectify for (move the camera sideways between "
+                         "the shots)")
+    F, inlier = cv2.findFundamentalMat(matches.left, matches.right, cv2.FM_RANSAC, ransac_threshold, 0.999)
+    if F is None or F.shape != (3, 3) or int(inlier.sum()) < MIN_MATCHES:
+        n = 0 if inlier is None else int(inlier.sum())
+        raise ValueError(f"left and right: no fundamental matrix fits the matches ({n} inliers of "
+                         f"{len(matches)}, need {MIN_MATCHES})")
+    keep = inlier.ravel().astype(bool)
+    kept = Matches(matches.left[keep], matches.right[keep])
+    ok, h_left, h_right = cv2.stereoRectifyUncalibrated(kept.left, kept.right, F, (W, H))
+    if not ok:
+        raise ValueError("left and right: OpenCV found no rectifying homographies for these matches")
+    moved = _move(kept, h_left, h_right)
+    shift = np.quantile(moved.left[:, 0] - moved.right[:, 0], 0.01)
+    h_right = np.array([[1, 0, shift], [0, 1, 0], [0, 0, 1]]) @ h_right     # disparities >= 0
+    out = [cv2.warpPerspective(_uint8(im if im.shape[2] == 3 else np.repeat(im, 3, axis=2)), h, (W, H),
+                               flags=cv2.INTER_LINEAR)
+           for im, h in ((left_f, h_left), (right_f, h_right))]
+    return Rectified(out[0], out[1], _move(kept, h_left, h_right), homographies=(h_left, h_right))
+
+
+def read_stereo_calib(path) -> StereoCalib:
+    """Read a JSON calibration: ``{"K0": 3x3, "K1": 3x3, "R": 3x3, "T": [tx, ty, tz]}`` and optionally
+    ``"D0"``, ``"D1"`` (distortion in OpenCV's order); the lists as OpenCV's ``stereoCalibrate``
+    gives them."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"--calib {path}: no such file")
+    try:
+        data = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: not a JSON calibration ({e})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a JSON object with K0, K1, R, T")
+    shapes = {"K0": (3, 3), "K1": (3, 3), "R": (3, 3), "T": (3,)}
+    missing = [k for k in shapes if k not in data]
+    if missing:
+        raise ValueError(f"{path}: missing {', '.join(missing)} (expected K0, K1, R, T; D0, D1 optional)")
+    values = {}
+    for key in ("K0", "K1", "R", "T", "D0", "D1"):
+        try:
+            values[key] = np.asarray(data.get(key, np.zeros(5)), np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"{path}: {key} must be numbers, got {data.get(key)!r}") from None
+        if not np.isfinite(values[key]).all():
+            raise ValueError(f"{path}: {key} holds a value that is not finite")
+    for key, shape in shapes.items():
+        values[key] = values[key].reshape(-1) if key == "T" else values[key]
+        if values[key].shape != shape:
+            raise ValueError(f"{path}: {key} must have shape {shape}, got {values[key].shape}")
+    R = values["R"]
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-3) or np.linalg.det(R) < 0:
+        raise ValueError(f"{path}: R is not a rotation (R R^T = I, det R = 1)")
+    if np.linalg.norm(values["T"]) == 0:
+        raise ValueError(f"{path}: T is zero: the cameras must be apart for stereo")
+    for key in ("K0", "K1"):
+        if values[key][0, 0] <= 0 or values[key][1, 1] <= 0:
+            raise ValueError(f"{path}: {key} must have focal lengths > 0")
+    return StereoCalib(values["K0"], values["D0"], values["K1"], values["D1"], R, values["T"])
+
+
+def rectify_calibrated(left, right, calib: StereoCalib) -> Rectified:
+    """Rectify with a known calibration: ``cv2.stereoRectify`` (``alpha=0``, only valid pixels), then
+    undistort-and-remap each view.  The returned matches are the feature matches moved into the
+    rectified views (for the vertical-offset check and :func:`suggest_max_disp`)."""
+    import cv2
+
+    left_f, right_f = check_pair(left, right)
+    H, W = left_f.shape[:2]
+    R0, R1, P0, P1, _, _, _ = cv2.stereoRectify(calib.K0, calib.D0, calib.K1, calib.D1, (W, H), calib.R,
+                                               calib.T.reshape(3, 1), alpha=0)
+    views = []
+    for im, K, D, Rr, P in ((left_f, calib.K0, calib.D0, R0, P0), (right_f, calib.K1, calib.D1, R1, P1)):
+        mx, my = cv2.initUndistortRectifyMap(K, D, Rr, P, (W, H), cv2.CV_32FC1)
+        views.append(cv2.remap(_uint8(im if im.shape[2] == 3 else np.repeat(im, 3, axis=2)), mx, my,
+                               cv2.INTER_LINEAR))
+    matches = match_features(left, right)
+    moved = []
+    for p, K, D, Rr, P in ((matches.left, calib.K0, calib.D0, R0, P0),
+                           (matches.right, calib.K1, calib.D1, R1, P1)):
+        moved.append(cv2.undistortPoints(p[:, None], K, D, R=Rr, P=P)[:, 0].astype(np.float64))
+    return Rectified(views[0], views[1], Matches(moved[0], moved[1]), projections=(P0, P1))
+
+
+def rotate_view(image, K: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """The view a camera of intrinsics ``K`` would see after turning by ``R`` about its centre:
+    the image warped by the homography ``K R K^-1`` (pixels that leave the frame are lost, new
+    ones are black)."""
+    import cv2
+
+    image = _uint8(np.asarray(image))
+    H, W = image.shape[:2]
+    return cv2.warpPerspective(image, K @ R @ np.linalg.inv(K), (W, H), flags=cv2.INTER_LINEAR)
