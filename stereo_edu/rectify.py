@@ -48,13 +48,14 @@ class Matches:
 @dataclass(frozen=True)
 class Rectified:
     """A rectified pair (uint8 RGB), its feature matches moved with it, and what made it: the two
-    homographies (uncalibrated) or the two 3x4 projection matrices of the rectified cameras
-    (calibrated: ``P1[0, 3] = -f B``, so depth is ``f B / d``)."""
+    homographies (uncalibrated), or the rotations that turn each camera into its rectified one and
+    their 3x4 projection matrices (calibrated: ``P1[0, 3] = -f B``, so depth is ``f B / d``)."""
 
     left: np.ndarray
     right: np.ndarray
     matches: Matches
     homographies: tuple[np.ndarray, np.ndarray] | None = None
+    rotations: tuple[np.ndarray, np.ndarray] | None = None
     projections: tuple[np.ndarray, np.ndarray] | None = None
 
 
@@ -147,7 +148,8 @@ def rectify_uncalibrated(left, right, *, matches: Matches | None = None,
 
     Raises ValueError for too few matches or inliers, and for a degenerate pair: views that differ
     by a rotation only, or a planar scene, where one homography explains every match and no
-    depth can be recovered.
+    depth can be recovered.  RANSAC draws from OpenCV's generator: ``cv2.setRNGSeed(0)`` first
+    makes a run repeatable.
     """
     import cv2
 
@@ -239,7 +241,8 @@ def rectify_calibrated(left, right, calib: StereoCalib) -> Rectified:
     for p, K, D, Rr, P in ((matches.left, calib.K0, calib.D0, R0, P0),
                            (matches.right, calib.K1, calib.D1, R1, P1)):
         moved.append(cv2.undistortPoints(p[:, None], K, D, R=Rr, P=P)[:, 0].astype(np.float64))
-    return Rectified(views[0], views[1], Matches(moved[0], moved[1]), projections=(P0, P1))
+    return Rectified(views[0], views[1], Matches(moved[0], moved[1]), rotations=(R0, R1),
+                     projections=(P0, P1))
 
 
 def rotate_view(image, K: np.ndarray, R: np.ndarray) -> np.ndarray:

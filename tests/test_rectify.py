@@ -65,7 +65,7 @@ def test_the_calibrated_projections_give_the_baseline(turned):
 def test_max_disp_from_the_rectified_sample(turned):
     s, _, _ = turned
     m = rc.match_features(s.left, s.right)
-    assert rc.suggest_max_disp(m) == 80                                          # ground truth: up to 70 px
+    assert rc.suggest_max_disp(m) == 80                                          # ground truth: up to 59 px
     with pytest.raises(ValueError, match="the left and right images seem swapped"):
         rc.suggest_max_disp(rc.Matches(m.right, m.left))
 
