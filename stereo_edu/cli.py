@@ -385,10 +385,7 @@ def cmd_rectify(args) -> int:
     _check_writes(targets, [args.left, args.right, args.calib], args.force)
     calib = read_stereo_calib(args.calib) if args.calib is not None else None
     left, right = read_pair(args.left, args.right)
-    if left.shape != right.shape:
-        raise ValueError(f"left and right must have the same size, got {left.shape[1]}x{left.shape[0]} and "
-                         f"{right.shape[1]}x{right.shape[0]}")
-    before = match_features(left, right)
+    before = match_features(left, right)              # checks the pair (one size, finite, ...)
     done = rectify_calibrated(left, right, calib) if calib is not None else \
         rectify_uncalibrated(left, right, matches=before)
     out.mkdir(exist_ok=True)

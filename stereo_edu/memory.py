@@ -115,15 +115,16 @@ def train_bytes(crop: tuple[int, int], batch: int, max_disp: int, features: int 
     return int(volumes * max(1.0, features / 8) * 4 * batch * crop[0] * crop[1] * max_disp + fixed + _FIXED)
 
 
-def check(need: int, job: str, fits: str) -> None:
+def check(need: int, job: str, fits) -> None:
     """Raise :class:`MemoryError` when ``need`` bytes exceed :func:`available_bytes`.
 
-    ``job`` says what would run (with its sizes), ``fits`` what would fit instead.
+    ``job`` says what would run (with its sizes); ``fits`` what would fit instead: a str, or a
+    function of the available bytes giving one, called only when the job is refused.
     """
     room = available_bytes()
     if need > room:
         raise MemoryError(f"{job} needs about {_size(need)} and this machine has {_size(room)} "
-                          f"available; {fits}")
+                          f"available; {fits(room) if callable(fits) else fits}")
 
 
 def _size(n: int) -> str:

@@ -213,11 +213,15 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
 def _check_memory(kind: str, shape: tuple[int, int], max_disp: int) -> None:
     """Refuse, before any work, a match that would need more memory than the machine has."""
     H, W = shape
-    fit = memory.largest_max_disp(kind, H, W, memory.available_bytes())
-    shrink = "a pair downscaled by 2 (and max_disp halved) needs about 1/8 of it"
-    fits = (f"max_disp {fit} or less would fit, or {shrink}" if fit >= 2 else f"{shrink}")
-    if kind not in ("fused", "opencv-sgbm"):
-        fits += "; opencv-sgbm and sgm on the ad-census cost need the least"
+
+    def fits(room: int) -> str:
+        fit = memory.largest_max_disp(kind, H, W, room)
+        shrink = "a pair downscaled by 2 (and max_disp halved) needs about 1/8 of it"
+        text = f"max_disp {fit} or less would fit, or {shrink}" if fit >= 2 else shrink
+        if kind not in ("fused", "opencv-sgbm"):
+            text += "; opencv-sgbm and sgm on the ad-census cost need the least"
+        return text
+
     memory.check(memory.match_bytes(kind, H, W, max_disp),
                  f"method {kind if kind != 'fused' else 'sgm (ad-census)'} on a {W}x{H} pair at "
                  f"max_disp {max_disp}", fits)

@@ -76,6 +76,11 @@ def _uint8(image: np.ndarray) -> np.ndarray:
     return np.round(image * 255).astype(np.uint8) if image.dtype != np.uint8 else image
 
 
+def _rgb8(image: np.ndarray) -> np.ndarray:
+    """A checked ``(H, W, 1 or 3)`` float image as uint8 RGB, for warping and writing."""
+    return _uint8(image if image.shape[2] == 3 else np.repeat(image, 3, axis=2))
+
+
 def _grey(image: np.ndarray) -> np.ndarray:
     import cv2
 
@@ -175,10 +180,10 @@ def rectify_uncalibrated(left, right, *, matches: Matches | None = None,
     moved = _move(kept, h_left, h_right)
     shift = np.quantile(moved.left[:, 0] - moved.right[:, 0], 0.01)
     h_right = np.array([[1, 0, shift], [0, 1, 0], [0, 0, 1]]) @ h_right     # disparities >= 0
-    out = [cv2.warpPerspective(_uint8(im if im.shape[2] == 3 else np.repeat(im, 3, axis=2)), h, (W, H),
-                               flags=cv2.INTER_LINEAR)
+    moved = Matches(moved.left, moved.right + [shift, 0.0])
+    out = [cv2.warpPerspective(_rgb8(im), h, (W, H), flags=cv2.INTER_LINEAR)
            for im, h in ((left_f, h_left), (right_f, h_right))]
-    return Rectified(out[0], out[1], _move(kept, h_left, h_right), homographies=(h_left, h_right))
+    return Rectified(out[0], out[1], moved, homographies=(h_left, h_right))
 
 
 def read_stereo_calib(path) -> StereoCalib:
@@ -234,8 +239,7 @@ def rectify_calibrated(left, right, calib: StereoCalib) -> Rectified:
     views = []
     for im, K, D, Rr, P in ((left_f, calib.K0, calib.D0, R0, P0), (right_f, calib.K1, calib.D1, R1, P1)):
         mx, my = cv2.initUndistortRectifyMap(K, D, Rr, P, (W, H), cv2.CV_32FC1)
-        views.append(cv2.remap(_uint8(im if im.shape[2] == 3 else np.repeat(im, 3, axis=2)), mx, my,
-                               cv2.INTER_LINEAR))
+        views.append(cv2.remap(_rgb8(im), mx, my, cv2.INTER_LINEAR))
     matches = match_features(left, right)
     moved = []
     for p, K, D, Rr, P in ((matches.left, calib.K0, calib.D0, R0, P0),
