@@ -1,4 +1,4 @@
-"""The two-stream aggregation learned on a classical cost (config.cost "ad" / "census"), issue 5 item 4."""
+"""The two-stream aggregation learned on a classical cost (config.cost "ad" / "census" / "ad-census")."""
 
 import math
 
@@ -31,7 +31,7 @@ def _pair(rng, H=24, W=40):
     return [rng.random((H, W, 3)).astype(np.float32).astype(np.float64) for _ in range(2)]
 
 
-@pytest.mark.parametrize("cost", ["ad", "census"])
+@pytest.mark.parametrize("cost", ["ad", "census", "ad-census"])
 @pytest.mark.parametrize("aggregation", ["two-stream", "no-guidance", "no-proposals"])
 def test_numpy_equals_torch_float64(rng, cost, aggregation):
     cfg = ModelConfig(**SMALL, cost=cost, aggregation=aggregation)
@@ -47,7 +47,7 @@ def test_numpy_equals_torch_float64(rng, cost, aggregation):
     np.testing.assert_allclose(out["cost"][0].numpy(), INITIAL_COST_SCALE * raw, rtol=1e-6, atol=1e-5)
 
 
-@pytest.mark.parametrize("cost", ["ad", "census"])
+@pytest.mark.parametrize("cost", ["ad", "census", "ad-census"])
 @pytest.mark.parametrize("aggregation", ["none", "box", "guided"])
 def test_classical_aggregations_learn_only_the_scale(rng, cost, aggregation):
     cfg = ModelConfig(**SMALL, cost=cost, aggregation=aggregation)
@@ -73,7 +73,7 @@ def test_the_learned_scale_finds_a_shifted_pair(rng):
     assert errors[1.0].mean() > 1.5                                  # scale 1: soft-argmin near the mean 3
 
 
-@pytest.mark.parametrize("cost", ["ad", "census"])
+@pytest.mark.parametrize("cost", ["ad", "census", "ad-census"])
 def test_one_training_step(rng, cost):
     net, before = one_training_step(rng, ModelConfig(**SMALL, cost=cost))
     changed = [k for k, v in net.state_dict().items() if not torch.equal(before[k], v)]
@@ -81,7 +81,7 @@ def test_one_training_step(rng, cost):
     assert any(k.startswith("aggregation.guidance.") for k in changed)
 
 
-@pytest.mark.parametrize("cost", ["ad", "census"])
+@pytest.mark.parametrize("cost", ["ad", "census", "ad-census"])
 @pytest.mark.parametrize("aggregation", TWO_STREAM_MODES)
 def test_parameter_count_is_the_aggregation_and_one_scale(cost, aggregation):
     net = StereoNet(ModelConfig(max_disp=16, cost=cost, aggregation=aggregation))
@@ -113,7 +113,7 @@ def test_return_volumes(rng):
     assert sorted(out) == ["aggregated", "cost", "disp"] and out["aggregated"] is out["cost"]
 
 
-@pytest.mark.parametrize("cost", ["ad", "census"])
+@pytest.mark.parametrize("cost", ["ad", "census", "ad-census"])
 def test_checkpoint_round_trip(tmp_path, cost):
     cfg = ModelConfig(**SMALL, cost=cost, census_radius=2)
     net = _net(cfg, dtype=torch.float32)
@@ -139,7 +139,7 @@ def test_old_checkpoints_without_the_cost_keys_still_load(tmp_path):
 
 
 def test_config_fields():
-    assert COSTS == ("learned", "ad", "census") and set(AGGREGATIONS) >= set(TWO_STREAM_MODES)
+    assert COSTS == ("learned", "ad", "census", "ad-census") and set(AGGREGATIONS) >= set(TWO_STREAM_MODES)
     for aggregation in AGGREGATIONS:                                 # every aggregation with every cost
         for cost in COSTS:
             ModelConfig(max_disp=16, cost=cost, aggregation=aggregation)
@@ -149,8 +149,8 @@ def test_config_fields():
 
 
 @pytest.mark.parametrize("fields, match", [
-    (dict(cost="zncc"), "cost must be one of 'learned', 'ad', 'census', got 'zncc'"),
-    (dict(cost=None), "cost must be one of 'learned', 'ad', 'census', got None"),
+    (dict(cost="zncc"), "cost must be one of 'learned', 'ad', 'census', 'ad-census', got 'zncc'"),
+    (dict(cost=None), "cost must be one of 'learned', 'ad', 'census', 'ad-census', got None"),
     (dict(census_radius=0, cost="census"), r"census_radius must be a positive integer \(3 gives a 7 x 7"),
     (dict(max_disp=7), "max_disp must be even"),
 ])

@@ -250,6 +250,37 @@ def test_torch_ad_gradcheck(rng):
     assert torch.autograd.gradcheck(lambda a, b: nn_cost.ad(a, b, 3), (left, right))
 
 
+@pytest.mark.parametrize("C", [1, 3])
+def test_torch_ad_census_equals_numpy(rng, C):
+    """float64: the twin of the pair-dtype reference, tight; float32: of the library's cost, loose."""
+    left, right = _batch(rng, torch.float64, C)
+    got = nn_cost.ad_census(_to_torch(left, torch.float64), _to_torch(right, torch.float64), 5, radius=2)
+    want = np.stack([ref_cost._ad_census(left[b], right[b], 5, 2) for b in range(2)])
+    assert got.dtype == torch.float64 and want.dtype == np.float64
+    np.testing.assert_allclose(got.numpy(), want, rtol=0, atol=1e-12)
+    left, right = _batch(rng, torch.float32, C)
+    got = nn_cost.ad_census(_to_torch(left, torch.float32), _to_torch(right, torch.float32), 5,
+                            lambda_census=0.5, lambda_ad=0.05)
+    want = np.stack([ref_cost.ad_census(left[b], right[b], 5, lambda_census=0.5, lambda_ad=0.05)
+                     for b in range(2)])
+    np.testing.assert_allclose(got.numpy(), want, rtol=0, atol=1e-6)
+    assert float(got[:, 4, :, :4].min()) == 1.0 and float(got[:, :, :, 4:].max()) < 1.0   # 1.0 only at x < d
+
+
+def test_torch_ad_census_gradient_is_the_ad_terms(rng):
+    left, right = (torch.tensor(rng.random((1, 3, 4, 6)), requires_grad=True) for _ in range(2))
+    assert torch.autograd.gradcheck(lambda a, b: nn_cost.ad_census(a, b, 3, radius=1), (left, right))
+    assert torch.autograd.grad(nn_cost.ad_census(left, right, 3, radius=1).sum(), left)[0].abs().sum() > 0
+
+
+@pytest.mark.parametrize("name, value", [("lambda_census", 0), ("lambda_ad", -0.1),
+                                         ("lambda_ad", float("nan")), ("lambda_census", True)])
+def test_torch_ad_census_refuses_bad_scales(name, value):
+    left = right = torch.zeros(1, 3, 5, 7)
+    with pytest.raises(ValueError, match=f"{name} must be a positive number, got {value!r}"):
+        nn_cost.ad_census(left, right, 4, **{name: value})
+
+
 def test_torch_census_carries_no_gradient(rng):
     left, right = (torch.tensor(rng.random((1, 1, 5, 7)), requires_grad=True) for _ in range(2))
     cost = nn_cost.census(left, right, 3, radius=1)
@@ -285,7 +316,7 @@ def test_numpy_errors(rng, call, match):
 SHAPE = r"must have shape \(B, C, H, W\) with C = 1 or 3, got shape "
 
 
-@pytest.mark.parametrize("fn", [nn_cost.ad, nn_cost.census])
+@pytest.mark.parametrize("fn", [nn_cost.ad, nn_cost.census, nn_cost.ad_census])
 @pytest.mark.parametrize("change, match", [
     (lambda a, b: (a.numpy(), b), "left must be a torch tensor .*, got ndarray"),
     (lambda a, b: (a[0], b[0]), "left " + SHAPE + r"\(3, 5, 7\)"),

@@ -85,7 +85,7 @@ def test_stream_numpy_equals_torch(rng):
     np.testing.assert_allclose(out32[0].numpy(), want, rtol=0, atol=1e-4)
 
 
-@pytest.mark.parametrize("cost", ["census", "ad", "learned"])
+@pytest.mark.parametrize("cost", ["census", "ad", "ad-census", "learned"])
 def test_model_numpy_equals_torch_float64(rng, cost):
     cfg = ModelConfig(**SMALL, cost=cost, features=2, soft_argmin_radius=2)
     torch.manual_seed(0)

@@ -9,14 +9,16 @@ their dtype and device.
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 
 from .._checks import check_max_disp, check_radius
-from ..ref.cost import INVALID, _window_offsets
+from ..ref.cost import AD_CENSUS_LAMBDAS, INVALID, _window_offsets
 from ._checks import check_pair
 
-__all__ = ["ad", "census", "feature_volume"]
+__all__ = ["ad", "census", "ad_census", "feature_volume"]
 
 
 def ad(left: torch.Tensor, right: torch.Tensor, max_disp: int) -> torch.Tensor:
@@ -123,6 +125,54 @@ def census(left: torch.Tensor, right: torch.Tensor, max_disp: int, *, radius: in
         differ = (bits_left[..., d:] ^ bits_right[..., : W - d]).sum(dim=1, dtype=count_dtype)   # (B, H, W-d)
         slices.append(F.pad(differ.to(left.dtype) / n_bits, (d, 0), value=INVALID))          # (B, H, W)
     return torch.stack(slices, dim=1)                            # (B, D, H, W)
+
+
+def ad_census(left: torch.Tensor, right: torch.Tensor, max_disp: int, *, radius: int = 3,
+              lambda_census: float = AD_CENSUS_LAMBDAS[0],
+              lambda_ad: float = AD_CENSUS_LAMBDAS[1]) -> torch.Tensor:
+    """AD-Census: census and absolute difference, each through ``1 - exp(-c / lambda)``, summed.
+
+    Parameters
+    ----------
+    left, right : (B, C, H, W) float tensor
+        Rectified pairs in [0, 1], C in {1, 3}; the left image is the reference.
+    max_disp : int
+        Number of disparity hypotheses ``0 .. max_disp - 1``, at most W.
+    radius : int
+        Census window radius.
+    lambda_census, lambda_ad : float
+        Scales of the two terms (> 0), on the [0, 1] scales of :func:`census` and :func:`ad`.
+
+    Returns
+    -------
+    cost : (B, D, H, W) tensor
+        In [0, 1], 1.0 where ``x - d < 0``; dtype and device of ``left``.  The AD term
+        carries a gradient to both views, the census term none.
+
+    Notes
+    -----
+    Twin of :func:`stereo_edu.ref.cost.ad_census` (Mei et al. 2011, Eq. 2), divided by its
+    largest value so that it lies in [0, 1].
+
+    Examples
+    --------
+    >>> right = torch.rand(1, 3, 5, 12, generator=torch.Generator().manual_seed(0))
+    >>> left = torch.roll(right, 2, dims=-1)                # left[x] = right[x - 2]
+    >>> cost = ad_census(left, right, 4, radius=1)
+    >>> cost[0, :, 2, 3:10].argmin(dim=0).tolist(), cost[0, 3, 2, 0].item()
+    ([2, 2, 2, 2, 2, 2, 2], 1.0)
+    """
+    for name, value in (("lambda_census", lambda_census), ("lambda_ad", lambda_ad)):
+        if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0 \
+                or not math.isfinite(value):
+            raise ValueError(f"{name} must be a positive number, got {value!r}")
+    census_term = census(left, right, max_disp, radius=radius)
+    ad_term = ad(left, right, max_disp)
+    cost = (1 - torch.exp(-census_term / lambda_census)) + (1 - torch.exp(-ad_term / lambda_ad))
+    cost = cost * (1 / ((1 - math.exp(-1 / lambda_census)) + (1 - math.exp(-1 / lambda_ad))))
+    D, W = cost.shape[1], cost.shape[-1]
+    invalid = torch.arange(W, device=cost.device) < torch.arange(D, device=cost.device)[:, None]   # (D, W)
+    return torch.where(invalid[:, None, :], INVALID, cost.clamp(max=1.0))
 
 
 # The deep pipeline's cost stage, the shift-and-concatenate feature volume, lives in volume.py.

@@ -4,8 +4,8 @@
 disparity ``(B, H, W)``: Siamese features (Table 1), the feature volume
 (Eq. (1)), the 3D encoder-decoder (Table 2) to the initial cost C0, an
 aggregation (the two-stream network of Algorithm 1, one of its ablations, none,
-or a classical filter), and soft-argmin (Eq. (6)).  With ``config.cost`` ``"ad"``
-or ``"census"`` a classical cost (:mod:`stereo_edu.nn.cost`) times one learned
+or a classical filter), and soft-argmin (Eq. (6)).  With ``config.cost`` ``"ad"``,
+``"census"`` or ``"ad-census"`` a classical cost (:mod:`stereo_edu.nn.cost`) times one learned
 scale replaces the features and the 3D network, so that only the aggregation
 is learned on top of it.  :class:`ModelConfig` lives
 in :mod:`stereo_edu.ref.model` (plain Python, shared with the NumPy twin
@@ -28,7 +28,7 @@ from .._checks import check_max_disp
 from ..ref.model import AGGREGATIONS, COSTS, INITIAL_COST_SCALE, TWO_STREAM_MODES, ModelConfig, as_config
 from ._checks import check_pair
 from .aggregate import box, guided
-from .cost import ad, census
+from .cost import ad, ad_census, census
 from .cost_net import CostNet
 from .disparity import local_soft_argmin, soft_argmin
 from .features import FeatureExtractor
@@ -143,6 +143,8 @@ class StereoNet(nn.Module):
         """The unscaled classical cost ``(B, D, H, W)`` in [0, 1], 1.0 where ``x - d < 0``."""
         if self.config.cost == "ad":
             return ad(left, right, max_disp)
+        if self.config.cost == "ad-census":
+            return ad_census(left, right, max_disp, radius=self.config.census_radius)
         return census(left, right, max_disp, radius=self.config.census_radius)
 
     def forward(self, left: torch.Tensor, right: torch.Tensor, *, return_volumes: bool = False):

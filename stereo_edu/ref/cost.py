@@ -22,8 +22,8 @@ import numpy as np
 from .._checks import as_image, check_max_disp, check_pair, check_radius
 from ._numba import resolve
 
-__all__ = ["AD_INVALID", "INVALID", "ZNCC_EPS", "ad", "tad_grad", "census_transform", "census", "zncc",
-           "ad_census", "feature_volume"]
+__all__ = ["AD_INVALID", "INVALID", "ZNCC_EPS", "AD_CENSUS_LAMBDAS", "ad", "tad_grad", "census_transform",
+           "census", "zncc", "ad_census", "feature_volume"]
 
 #: Cost of AD where ``x - d < 0``: the largest AD of images in [0, 1].
 AD_INVALID = 1.0
@@ -34,6 +34,9 @@ INVALID = 1.0
 #: A window whose grey variance (mean of squares minus squared mean) is at most this is flat
 #: for :func:`zncc`: a standard deviation under 0.0032, about 0.8 grey levels of an 8-bit image.
 ZNCC_EPS = 1e-5
+
+#: The default ``(lambda_census, lambda_ad)`` of :func:`ad_census` (its Notes say why these).
+AD_CENSUS_LAMBDAS = (0.3, 0.1)
 
 
 def _check_number(value, name: str, lo: float, hi: float | None = None) -> float:
@@ -481,7 +484,8 @@ def zncc(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int = 3)
 
 
 def ad_census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int = 3,
-              lambda_census: float = 0.3, lambda_ad: float = 0.1, impl: str = "auto") -> np.ndarray:
+              lambda_census: float = AD_CENSUS_LAMBDAS[0], lambda_ad: float = AD_CENSUS_LAMBDAS[1],
+              impl: str = "auto") -> np.ndarray:
     """AD-Census: census and absolute difference, each passed through a robust ``1 - exp(-c / lambda)``.
 
     Parameters
@@ -548,6 +552,26 @@ def ad_census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int
     for d in range(1, max_disp):
         c[d, :, :d] = INVALID
     return c
+
+
+def _ad_census(left: np.ndarray, right: np.ndarray, max_disp: int, radius: int,
+               lambda_census: float = AD_CENSUS_LAMBDAS[0],
+               lambda_ad: float = AD_CENSUS_LAMBDAS[1]) -> np.ndarray:
+    """:func:`ad_census` of a checked pair ``(H, W, C)``, computed and returned in the pair's dtype.
+
+    The same formula in whole-volume steps whose every constant has the pair's dtype:
+    :func:`stereo_edu.ref.model.forward` passes a float64 pair, to stay the float64 twin of
+    :func:`stereo_edu.nn.cost.ad_census`.  In float32 it equals :func:`ad_census` to rounding.
+    """
+    dtype = left.dtype.type
+    census_term = _census(left, right, max_disp, radius)
+    ad_term = _ad(left, right, max_disp)
+    cost = (1 - np.exp(-census_term / dtype(lambda_census))) + (1 - np.exp(-ad_term / dtype(lambda_ad)))
+    cost *= dtype(1 / ((1 - np.exp(-1 / lambda_census)) + (1 - np.exp(-1 / lambda_ad))))
+    np.minimum(cost, dtype(1), out=cost)
+    for d in range(1, max_disp):
+        cost[d, :, :d] = INVALID
+    return cost
 
 
 def _rho(cost: np.ndarray, lam: float) -> None:

@@ -23,7 +23,7 @@ import numpy as np
 
 from .._checks import _describe, check_max_disp, check_pair, check_positive_int
 from .aggregate import box, guided
-from .cost import _ad, _census
+from .cost import _ad, _ad_census, _census
 from .cost_net import cost_net
 from .disparity import local_soft_argmin, soft_argmin
 from .features import feature_extractor
@@ -47,8 +47,8 @@ TWO_STREAM_MODES = MODES
 PROPOSAL_STREAMS = ("paper", "windows")
 
 #: Where C0 comes from: the paper's features and 3D network, or a classical cost of
-#: :mod:`stereo_edu.ref.cost` (absolute difference, census), with only the aggregation learned.
-COSTS = ("learned", "ad", "census")
+#: :mod:`stereo_edu.ref.cost` (absolute difference, census, AD-Census), with only the aggregation learned.
+COSTS = ("learned", "ad", "census", "ad-census")
 
 #: The initial ``exp(log_scale)`` of a classical cost: soft-argmin of ``50 * census`` on the
 #: Motorcycle pair at half size has an EPE of 2.9 px, as winner-take-all (3.1 px); at scale 1 it
@@ -88,12 +88,14 @@ class ModelConfig:
         that only clear image edges stop the smoothing.
     cost : str
         One of :data:`COSTS`: ``"learned"`` (the paper's features and 3D
-        network give C0), or ``"ad"`` / ``"census"``, a classical cost of
+        network give C0), or ``"ad"`` / ``"census"`` / ``"ad-census"``, a classical cost of
         :mod:`stereo_edu.ref.cost` at full resolution (in [0, 1], lower is
         better, 1.0 where ``x - d < 0``); then ``features`` is unused.
     census_radius : int
-        Window radius of the census transform for ``cost="census"``: 3, a
-        7 x 7 window (48 bits), the default of :func:`stereo_edu.ref.cost.census`.
+        Window radius of the census transform for ``cost="census"`` and ``"ad-census"``: 3, a
+        7 x 7 window (48 bits), the default of :func:`stereo_edu.ref.cost.census`.  AD-Census
+        takes the default scales of :func:`stereo_edu.ref.cost.ad_census`
+        (:data:`stereo_edu.ref.cost.AD_CENSUS_LAMBDAS`).
     fusion : str
         One of :data:`FUSIONS`, for the two-stream modes: ``"max"``, Eq. (5) of
         the paper as written, or ``"sum"``, the guidance-weighted sum of the
@@ -281,6 +283,8 @@ def _classical_cost(params: dict, config: ModelConfig, left: np.ndarray,
         raise ValueError(f"params['log_scale'] must be a scalar, got shape {log_scale.shape}")
     if config.cost == "ad":
         cost = _ad(left, right, config.max_disp)
+    elif config.cost == "ad-census":
+        cost = _ad_census(left, right, config.max_disp, config.census_radius)
     else:
         cost = _census(left, right, config.max_disp, config.census_radius)
     return cost, np.exp(log_scale.astype(left.dtype).reshape(()))
@@ -316,9 +320,10 @@ def forward(params: dict[str, np.ndarray], config, left: np.ndarray, right: np.n
     (Table 2), the aggregation of ``config`` (Algorithm 1, Eq. (5), or a box /
     guided filter), ``disp = soft_argmin(C_a)`` (Eq. (6)).
 
-    With ``config.cost`` ``"ad"`` or ``"census"`` the first three steps are
+    With a classical ``config.cost`` the first three steps are
     ``C0 = exp(log_scale) * cost(left, right, max_disp)``, the cost of
-    :func:`stereo_edu.ref.cost.ad` or :func:`stereo_edu.ref.cost.census`
+    :func:`stereo_edu.ref.cost.ad`, :func:`~stereo_edu.ref.cost.census` or
+    :func:`~stereo_edu.ref.cost.ad_census`
     (``radius=config.census_radius``) at full resolution, 1.0 where
     ``x - d < 0`` (see :class:`ModelConfig` for the scale).  For a float64 pair
     the cost is computed in float64 (the library's costs are float32), to stay
