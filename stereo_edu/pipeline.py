@@ -144,7 +144,8 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
     subpixel : bool
         Refine winner-take-all by a parabola through the costs at ``d - 1, d, d + 1``.
     lr_check : bool
-        Drop pixels whose right-view disparity (from the same volume) disagrees by > 1 px.
+        Drop pixels whose right-view disparity disagrees by > 1 px: from the same volume for
+        an aggregation, from a second run on the mirrored, swapped pair for a matcher.
     speckles : int
         Drop connected patches of at most this many pixels (0: keep all).
     fill : bool
@@ -192,13 +193,17 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
     fusable = matcher is None and fuse and _fusable(raw, cost, method, subpixel, cost_params or {}, params)
     _check_memory("fused" if fusable else method, left.shape[:2], check_max_disp(max_disp, left.shape[1]))
     if matcher is not None:
-        given = [name for name, v in [("cost", cost), ("cost_params", cost_params), ("subpixel", subpixel),
-                                      ("lr_check", lr_check)] if v]
+        given = [name for name, v in [("cost", cost), ("cost_params", cost_params),
+                                      ("subpixel", subpixel)] if v]
         if given:
             raise ValueError(f"method {method!r} computes its own cost volume, so {', '.join(given)} "
-                             "does not apply (speckles and fill do)")
+                             "does not apply (lr_check, speckles and fill do)")
+        if lr_check and method == "best-classical":
+            raise ValueError("method 'best-classical' runs its own left-right check; lr_check does not apply")
         registry.check_params(matcher, "method", method, params, skip=3)
         disp = matcher(*raw, max_disp, **params)    # as given: best-classical's fused pass wants uint8
+        if lr_check:
+            disp = ref_disparity.lr_check(disp, _right_view(matcher, raw, max_disp, params))
     elif fusable:
         disp, disp_right = fused.ad_census_sgm(*raw, max_disp, **(cost_params or {}), **params)
         if lr_check:
@@ -208,6 +213,17 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
         volume = aggregate(volume, left, right, method=method, **params)
         disp = select(volume, subpixel=subpixel, lr_check=lr_check)
     return refine(disp, left, speckles=speckles, fill=fill)
+
+
+def _right_view(matcher, raw, max_disp: int, params: dict) -> np.ndarray:
+    """The right view's disparity by a matcher that gives the left view's: the same matcher run on
+    the mirrored pair with the views swapped, mirrored back.
+
+    Mirrored, the right image is a left image (its matches lie at ``x - d`` of the mirrored left),
+    so any matcher serves, learned ones too; it costs a second run.
+    """
+    left, right = (np.ascontiguousarray(image[:, ::-1]) for image in raw)
+    return np.ascontiguousarray(matcher(right, left, max_disp, **params)[:, ::-1])
 
 
 def _check_memory(kind: str, shape: tuple[int, int], max_disp: int) -> None:

@@ -45,8 +45,8 @@ def test_another_disparity_range(checkpoint, pair):
 def test_two_stream_is_listed_and_refuses_what_does_not_apply(checkpoint, pair):
     assert "two-stream" in se.methods()
     path = checkpoint[0]
-    with pytest.raises(ValueError, match="computes its own cost volume, so cost, lr_check does not apply"):
-        se.match(*pair, 16, method="two-stream", checkpoint=path, cost="census", lr_check=True)
+    with pytest.raises(ValueError, match="computes its own cost volume, so cost, subpixel does not apply"):
+        se.match(*pair, 16, method="two-stream", checkpoint=path, cost="census", subpixel=True)
     with pytest.raises(ValueError, match="max_disp must be even"):
         se.match(*pair, 15, method="two-stream", checkpoint=path)
     with pytest.raises(FileNotFoundError, match="no such checkpoint"):

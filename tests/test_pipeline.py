@@ -116,3 +116,46 @@ def test_speckles_is_named(speckles):
     pair = [np.zeros((8, 16), np.uint8)] * 2
     with pytest.raises(ValueError, match=f"speckles must be a patch size in pixels >= 0 .*got {speckles!r}"):
         se.match(*pair, 4, speckles=speckles)
+
+
+# ---- the left-right check of a matcher: a second run on the mirrored, swapped pair
+
+
+@pytest.fixture
+def box_matcher(monkeypatch):
+    """A matcher that is box aggregation of the AD cost with winner-take-all, registered for one test."""
+    from stereo_edu import registry
+
+    def matcher(left, right, max_disp, *, radius=2):
+        calls.append(left)
+        return se.match(left, right, max_disp, method="box", radius=radius)
+
+    calls = []
+    monkeypatch.setitem(registry._MATCHERS, "box-matcher", matcher)
+    return calls
+
+
+def test_matcher_lr_check_equals_the_volume_check_inside(rng, box_matcher):
+    """Mirrored, the right view's box costs are the left volume's read at x + d: inside the
+    image both checks keep and drop the same pixels with the same disparities."""
+    right = rng.integers(0, 256, (30, 48, 3), dtype=np.uint8)
+    left = right.copy()
+    left[:, 8:] = right[:, 4:-4]                        # d = 4 left of column 24, 6 right of it
+    left[:, 24:] = right[:, 18:-6]
+    by_matcher = se.match(left, right, 10, method="box-matcher", lr_check=True)
+    by_volume = se.match(left, right, 10, method="box", radius=2, lr_check=True)
+    assert len(box_matcher) == 2 and box_matcher[1].base is None       # the second run got a copy
+    np.testing.assert_array_equal(box_matcher[1], right[:, ::-1])
+    inner = (slice(3, -3), slice(12, -12))
+    np.testing.assert_array_equal(by_matcher[inner], by_volume[inner])
+    assert np.isnan(by_matcher[inner]).any() and not np.isnan(by_matcher[inner]).all()   # it drops some
+
+
+def test_matcher_lr_check_keeps_a_clean_shift_and_is_refused_where_it_runs_already(rng, box_matcher):
+    left, right = _shifted_pair(rng, 3, H=20, W=40)
+    disp = se.match(left, right, 8, method="box-matcher", lr_check=True)
+    np.testing.assert_array_equal(disp[3:-3, 6:-3], 3)
+    with pytest.raises(ValueError, match="'best-classical' runs its own left-right check"):
+        se.match(left, right, 8, method="best-classical", lr_check=True)
+    with pytest.raises(ValueError, match="so subpixel does not apply .lr_check, speckles and fill do"):
+        se.match(left, right, 8, method="box-matcher", subpixel=True)
