@@ -1,15 +1,20 @@
-"""The learned aggregation on the census cost against the classical windows on the same cost.
+"""The learned aggregation on a classical cost against the classical windows on the same cost.
 
     python bench/census_windows.py [--checkpoint FILE] [--samples DIR] [--json OUT]
 
 For every pair -- the Motorcycle sample, and the pairs of ``--samples`` (by default the four
 real pairs bundled in ``data/samples/``; none of them is ever trained on) -- it
-scores, each at the pair's own ``max_disp``, ``box`` (r = 4), ``guided`` (r = 9) and
-``sgm`` on the census cost, the learned windows (``census+two-stream``, the default
-checkpoint or ``--checkpoint``) and the paper's stream on the same cost
-(``CENSUS_PAPER_CHECKPOINT``).  Then the range check of issue 16: the KITTI pairs again at
-``max_disp`` 64, 128 and 192.  Middlebury is read by bad-2, KITTI by D1, every pixel with
-ground truth counted (a missing estimate is an error).  ``--json`` writes the rows.
+scores, each at the pair's own ``max_disp``:
+
+- on the census and on the AD-Census cost, ``box`` (r = 4), ``guided`` (r = 9) and ``sgm``,
+  and the learned windows (``census+two-stream``, the default checkpoint or ``--checkpoint``;
+  ``ad-census+two-stream``); the paper's stream on census (``CENSUS_PAPER_CHECKPOINT``);
+- the pipeline of ``BEST_CLASSICAL`` (left-right check, speckles of 100 pixels, filling) after
+  SGM and after the learned windows on both costs, and ``best-classical`` itself.
+
+Then the range check: the KITTI pairs again at ``max_disp`` 64, 128 and 192.  Middlebury is
+read by bad-2, KITTI by D1, every pixel with ground truth counted (a missing estimate is an
+error).  ``--json`` writes the rows.
 """
 
 from __future__ import annotations
@@ -22,9 +27,13 @@ from pathlib import Path
 import stereo_edu as se
 from stereo_edu.data.samples import iter_dataset
 from stereo_edu.learned import CENSUS_CHECKPOINT, CENSUS_PAPER_CHECKPOINT
+from stereo_edu.pipeline import BEST_CLASSICAL
 
 ROOT = Path(__file__).resolve().parents[1]
 CLASSICAL = {"box": {}, "guided": {}, "sgm": {}}
+COSTS = ("census", "ad-census")
+#: The refinements of ``BEST_CLASSICAL``, after its SGM or after the learned windows.
+PIPELINE = {k: BEST_CLASSICAL["params"][k] for k in ("lr_check", "speckles", "fill")}
 
 
 def _metric(name: str) -> str:
@@ -55,23 +64,32 @@ def main() -> None:
     if Path(args.samples).is_dir():
         pairs += list(iter_dataset(args.samples))
     rows = []
-    learned = {"census+two-stream": {"checkpoint": args.checkpoint},
-               "census+two-stream (paper stream)": {"checkpoint": str(CENSUS_PAPER_CHECKPOINT)}}
+    learned = {"census+two-stream": ("census+two-stream", {"checkpoint": args.checkpoint}),
+               "census+two-stream (paper stream)": ("census+two-stream",
+                                                    {"checkpoint": str(CENSUS_PAPER_CHECKPOINT)}),
+               "ad-census+two-stream": ("ad-census+two-stream", {})}
+    pipelines = {f"sgm ({cost}) + pipeline": ("sgm", {"cost": cost, **PIPELINE}) for cost in COSTS}
+    pipelines["census+two-stream + pipeline"] = ("census+two-stream", {"checkpoint": args.checkpoint,
+                                                                       **PIPELINE})
+    pipelines["ad-census+two-stream + pipeline"] = ("ad-census+two-stream", PIPELINE)
+    pipelines["best-classical"] = ("best-classical", {})
     for s in pairs:
         key = _metric(s.name)
-        for method, params in CLASSICAL.items():
-            rows.append(_score(s, method, s.max_disp, cost="census", **params))
-        for label, params in learned.items():
-            row = _score(s, "census+two-stream", s.max_disp, **params)
-            rows.append({**row, "method": label})
+        for cost in COSTS:
+            for method, params in CLASSICAL.items():
+                rows.append({**_score(s, method, s.max_disp, cost=cost, **params), "cost": cost})
+        for label, (method, params) in {**learned, **pipelines}.items():
+            rows.append({**_score(s, method, s.max_disp, **params), "method": label})
         mine = [r for r in rows if r["pair"] == s.name]
         print(f"{s.name} (max_disp {s.max_disp}, {key}):  "
-              + "  ".join(f"{r['method']} {r[key]:.2f}" for r in mine), flush=True)
+              + "  ".join(f"{r['method']}{' (' + r['cost'] + ')' if 'cost' in r else ''} {r[key]:.2f}"
+                          for r in mine), flush=True)
     if not args.no_range:
         for s in (p for p in pairs if p.name.lower().startswith("kitti")):
             for D in (64, 128, 192):
-                for method, params in (("box", {"cost": "census"}), ("census+two-stream",
-                                                                     {"checkpoint": args.checkpoint})):
+                for method, params in (("box", {"cost": "census"}),
+                                       ("census+two-stream", {"checkpoint": args.checkpoint}),
+                                       ("ad-census+two-stream", {})):
                     row = _score(s, method, D, **params)
                     rows.append({**row, "range_check": True})
                     print(f"range {s.name} max_disp {D}: {method} D1 {row['d1']:.2f}", flush=True)

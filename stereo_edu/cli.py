@@ -159,8 +159,8 @@ def _match_options(args) -> dict:
 
 
 #: The cost each matcher computes for itself (the others: "learned").
-_MATCHER_COSTS = {"census+two-stream": "census", "best-classical": BEST_CLASSICAL["cost"],
-                  "opencv-sgbm": "opencv"}
+_MATCHER_COSTS = {"census+two-stream": "census", "ad-census+two-stream": "ad-census",
+                  "best-classical": BEST_CLASSICAL["cost"], "best-learned": "census", "opencv-sgbm": "opencv"}
 
 
 def _cost_name(args) -> str:
@@ -274,6 +274,8 @@ def cmd_demo(args) -> int:
                                                             method="census+two-stream")
     best = BEST_CLASSICAL
     runs["best classical"] = lambda: match(s.left, s.right, s.max_disp, method="best-classical")
+    if CENSUS_CHECKPOINT.is_file():
+        runs["best learned"] = lambda: match(s.left, s.right, s.max_disp, method="best-learned")
     runs["opencv-sgbm"] = lambda: opencv_sgbm(s.left, s.right, s.max_disp)
     runs["opencv-sgbm + fill"] = lambda: match(s.left, s.right, s.max_disp, method="opencv-sgbm", fill=True)
     rows, estimates = [], {}
@@ -288,6 +290,7 @@ def cmd_demo(args) -> int:
     print(_table(["method", "bad1 %", "bad2 %", "bad3 %", "EPE px", "D1 %", "density %", "seconds"], rows))
     options = ", ".join(f"{k}={v}" for k, v in best["params"].items())
     print(f"best classical = cost {best['cost']}, method {best['method']}, {options}; "
+          "best learned = census+two-stream, then the same lr_check, speckles and fill; "
           "opencv-sgbm: StereoSGBM 3-way, block 5, with and without the same hole filling")
     from .viz import plot_panel
 
@@ -440,8 +443,9 @@ def cmd_list(args) -> int:
 
 def _add_match_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", default="box",
-                   help="an aggregation method, a learned network (two-stream, census+two-stream) or a "
-                        "baseline (opencv-sgbm, best-classical); stereo-edu list names them; default box")
+                   help="an aggregation method, a learned network (two-stream, census+two-stream, "
+                        "ad-census+two-stream), a pipeline (best-classical, best-learned) or a "
+                        "baseline (opencv-sgbm); stereo-edu list names them; default box")
     p.add_argument("--cost", help="matching cost of a classical method (stereo-edu list); default ad")
     p.add_argument("--checkpoint", help="trained network for --method two-stream or census+two-stream "
                                         "(default: the shipped one in data/checkpoints)")
@@ -528,7 +532,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--guidance-width", type=int)
     t.add_argument("--fusion", choices=("max", "sum"),
                    help="two-stream fusion: max (default, Eq. (5) as written) or sum (guidance-weighted)")
-    t.add_argument("--cost", help="learned (default: the paper's network), or census / ad: the aggregation "
+    t.add_argument("--cost", help="learned (default: the paper's network), or census / ad-census / ad: "
+                                  "the aggregation "
                                   "alone on a classical cost volume")
     t.add_argument("--proposal-stream", choices=("paper", "windows"),
                    help="two-stream proposals: paper (default, Algorithm 1's learned 3x3x3 filters) or "

@@ -21,9 +21,10 @@ import numpy as np
 from . import registry
 from ._checks import check_max_disp, check_pair
 
-__all__ = ["CENSUS_CHECKPOINT", "CENSUS_PAPER_CHECKPOINT", "DEFAULT_CHECKPOINT", "FINETUNED_CHECKPOINT",
-           "MAX_CHECKPOINT", "NONE_CHECKPOINT", "SYNTHETIC_CHECKPOINT",
-           "census_two_stream", "two_stream", "with_max_disp"]
+__all__ = ["AD_CENSUS_CHECKPOINT", "BEST_LEARNED", "CENSUS_CHECKPOINT", "CENSUS_PAPER_CHECKPOINT",
+           "DEFAULT_CHECKPOINT", "FINETUNED_CHECKPOINT", "MAX_CHECKPOINT", "NONE_CHECKPOINT",
+           "SYNTHETIC_CHECKPOINT", "ad_census_two_stream", "best_learned", "census_two_stream", "two_stream",
+           "with_max_disp"]
 
 #: The default of ``"two-stream"`` (``data/checkpoints/`` of the repository): the weights of the
 #: synthetic network below and of its fine-tuned copy :data:`FINETUNED_CHECKPOINT`, interpolated
@@ -44,6 +45,10 @@ SYNTHETIC_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("two_stream.pt")
 #: The default checkpoint of ``"census+two-stream"`` (a config with ``cost="census"``): the guidance
 #: stream choosing among classical windows of the census cost (``proposal_stream="windows"``).
 CENSUS_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("census_windows.pt")
+
+#: The default checkpoint of ``"ad-census+two-stream"``: the same guidance stream and windows as
+#: :data:`CENSUS_CHECKPOINT`, trained by the same recipe on the AD-Census cost.
+AD_CENSUS_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("ad_census_windows.pt")
 
 #: The paper's proposal stream (3x3x3 support) learned on the census cost: the default of
 #: ``"census+two-stream"`` until the windows replaced it; ``checkpoint=CENSUS_PAPER_CHECKPOINT`` runs it.
@@ -198,3 +203,64 @@ def census_two_stream(left, right, max_disp: int, *, checkpoint=None, device: st
     """
     return _run("census+two-stream", left, right, max_disp, checkpoint, CENSUS_CHECKPOINT, device,
                 cost="census")
+
+
+@registry.register_matcher("ad-census+two-stream")
+def ad_census_two_stream(left, right, max_disp: int, *, checkpoint=None, device: str = "cpu") -> np.ndarray:
+    """Disparity by the learned choice among classical windows of the AD-Census cost.
+
+    Parameters
+    ----------
+    left, right : (H, W, 3) ndarray
+        Rectified pair, uint8 or float in [0, 1].
+    max_disp : int
+        Disparities ``0 .. max_disp - 1``, any number up to the width.
+    checkpoint : str or Path, optional
+        A file of :func:`stereo_edu.nn.model.save_checkpoint` whose config has
+        ``cost="ad-census"`` (any other is refused); by default :data:`AD_CENSUS_CHECKPOINT`.
+    device : str
+        Torch device to run on ("cpu", "cuda").
+
+    Returns
+    -------
+    disp : (H, W) float32 ndarray
+        Dense; soft-argmin around the arg-min (the default checkpoint: radius 2).
+
+    Notes
+    -----
+    :func:`census_two_stream` on the cost of the best classical pipeline
+    (:func:`stereo_edu.nn.cost.ad_census`): with ``lr_check=True, speckles=100, fill=True``
+    in :func:`stereo_edu.match` the learned windows take the place of SGM in it.
+    """
+    return _run("ad-census+two-stream", left, right, max_disp, checkpoint, AD_CENSUS_CHECKPOINT, device,
+                cost="ad-census")
+
+
+def _best_learned() -> dict:
+    from .pipeline import BEST_CLASSICAL
+
+    return {"method": "census+two-stream",
+            "params": {k: BEST_CLASSICAL["params"][k] for k in ("lr_check", "speckles", "fill")}}
+
+
+#: The pipeline of :data:`stereo_edu.pipeline.BEST_CLASSICAL` with the learned windows of the census
+#: cost (``census+two-stream``) in place of its AD-Census + SGM: the same left-right check, speckle
+#: removal and filling after them.
+BEST_LEARNED = _best_learned()
+
+
+@registry.register_matcher("best-learned")
+def best_learned(left, right, max_disp: int, *, checkpoint=None, device: str = "cpu") -> np.ndarray:
+    """The :data:`BEST_LEARNED` pipeline as one method: ``se.match(..., method="best-learned")``.
+
+    :func:`census_two_stream` (``checkpoint`` and ``device`` go to it), then the refinements of
+    ``best-classical``: the left-right check (the network run a second time on the mirrored,
+    swapped pair), speckle removal and hole filling.  Dense.
+    """
+    from .pipeline import match
+
+    return match(left, right, max_disp, method=BEST_LEARNED["method"], checkpoint=checkpoint, device=device,
+                 **BEST_LEARNED["params"])
+
+
+best_learned.lr_checked = True              # se.match refuses a second check around it

@@ -57,6 +57,9 @@ def best_classical(left, right, max_disp: int) -> np.ndarray:
                  **BEST_CLASSICAL["params"])
 
 
+best_classical.lr_checked = True            # se.match refuses a second check around it
+
+
 def cost_volume(left, right, max_disp: int, *, cost: str = "ad", **params) -> np.ndarray:
     """Matching cost of a rectified pair, by cost name.
 
@@ -198,8 +201,8 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
         if given:
             raise ValueError(f"method {method!r} computes its own cost volume, so {', '.join(given)} "
                              "does not apply (lr_check, speckles and fill do)")
-        if lr_check and method == "best-classical":
-            raise ValueError("method 'best-classical' runs its own left-right check; lr_check does not apply")
+        if lr_check and getattr(matcher, "lr_checked", False):
+            raise ValueError(f"method {method!r} runs its own left-right check; lr_check does not apply")
         registry.check_params(matcher, "method", method, params, skip=3)
         disp = matcher(*raw, max_disp, **params)    # as given: best-classical's fused pass wants uint8
         if lr_check:

@@ -190,8 +190,36 @@ def test_census_two_stream_runs_a_checkpoint(census_checkpoint, pair):
     np.testing.assert_array_equal(generic, disp)
 
 
+def test_ad_census_two_stream_runs_only_ad_census_checkpoints(tmp_path, pair):
+    cfg = ModelConfig(proposals=2, guidance_width=4, max_disp=16, cost="ad-census")
+    model = _net(cfg, dtype=torch.float32)
+    path = save_checkpoint(tmp_path / "ad_census.pt", model)
+    assert_runs_the_network(se.match(*pair, 16, method="ad-census+two-stream", checkpoint=path), model, pair)
+    census = save_checkpoint(tmp_path / "census.pt", StereoNet(ModelConfig(proposals=2, max_disp=16,
+                                                                           cost="census")))
+    with pytest.raises(ValueError, match=r"'ad-census\+two-stream' runs a network trained on the 'ad-census' "
+                                         r"cost, but checkpoint .*census.pt holds one with cost='census'"):
+        se.match(*pair, 16, method="ad-census+two-stream", checkpoint=census)
+
+
+def test_best_learned_is_the_census_windows_with_the_best_pipelines_refinements(census_checkpoint, pair):
+    from stereo_edu.learned import BEST_LEARNED
+    from stereo_edu.pipeline import BEST_CLASSICAL
+
+    path = census_checkpoint[0]
+    assert BEST_LEARNED["params"] == {"lr_check": True, "speckles": BEST_CLASSICAL["params"]["speckles"],
+                                      "fill": True}
+    best = se.match(*pair, 16, method="best-learned", checkpoint=path)
+    want = se.match(*pair, 16, method="census+two-stream", checkpoint=path, lr_check=True,
+                    speckles=BEST_CLASSICAL["params"]["speckles"], fill=True)
+    np.testing.assert_array_equal(best, want)
+    assert np.isfinite(best).all()
+    with pytest.raises(ValueError, match="'best-learned' runs its own left-right check"):
+        se.match(*pair, 16, method="best-learned", checkpoint=path, lr_check=True)
+
+
 def test_census_two_stream_refuses_other_costs(tmp_path, pair):
-    for cost in ("learned", "ad"):
+    for cost in ("learned", "ad", "ad-census"):
         path = save_checkpoint(tmp_path / f"{cost}.pt", StereoNet(ModelConfig(features=2, proposals=2,
                                                                               max_disp=16, cost=cost)))
         with pytest.raises(ValueError, match=rf"method 'census\+two-stream' runs a network trained on the "

@@ -10,6 +10,7 @@ import torch
 
 import stereo_edu as se
 from stereo_edu.learned import (
+    AD_CENSUS_CHECKPOINT,
     CENSUS_CHECKPOINT,
     CENSUS_PAPER_CHECKPOINT,
     DEFAULT_CHECKPOINT,
@@ -19,10 +20,11 @@ from stereo_edu.learned import (
     SYNTHETIC_CHECKPOINT,
 )
 from stereo_edu.nn.model import load_checkpoint
+from stereo_edu.pipeline import BEST_CLASSICAL
 from stereo_edu.train import TrainConfig, interpolate_weights, validate, validation_pairs
 
 SHIPPED = {"two-stream": DEFAULT_CHECKPOINT, "fine-tuned": FINETUNED_CHECKPOINT,
-           "synthetic": SYNTHETIC_CHECKPOINT, "census": CENSUS_CHECKPOINT,
+           "synthetic": SYNTHETIC_CHECKPOINT, "census": CENSUS_CHECKPOINT, "ad-census": AD_CENSUS_CHECKPOINT,
            "census-paper": CENSUS_PAPER_CHECKPOINT, "max": MAX_CHECKPOINT, "none": NONE_CHECKPOINT}
 #: The checkpoints trained on synthetic pairs only; the others also on ../shared/real-train.
 SYNTHETIC_ONLY = {"synthetic", "census-paper", "max", "none"}
@@ -81,7 +83,8 @@ def test_two_stream_beats_the_same_network_trained_without_aggregation(moto):
             < _bad2(moto, method="two-stream", checkpoint=NONE_CHECKPOINT))
 
 
-@pytest.mark.parametrize("path", [SYNTHETIC_CHECKPOINT, FINETUNED_CHECKPOINT], ids=["synthetic", "real"])
+@pytest.mark.parametrize("path", [SYNTHETIC_CHECKPOINT, FINETUNED_CHECKPOINT, CENSUS_CHECKPOINT,
+                                  AD_CENSUS_CHECKPOINT], ids=["synthetic", "real", "census", "ad-census"])
 def test_the_two_stream_files_are_their_runs_best_validation(path):
     """best.pt of each run: the step of the lowest held-out synthetic EPE, chosen without Motorcycle."""
     _, ckpt = load_checkpoint(path)
@@ -172,3 +175,19 @@ def test_census_windows_do_not_fall_as_the_range_grows(moto):
     """Issue 16's range check: a wider max_disp than the scene needs costs the windows little."""
     at = {D: _bad2(moto, method="census+two-stream", max_disp=D) for D in (64, 128)}
     assert at[128] < at[64] + 1.0
+
+
+def test_the_learned_windows_take_the_place_of_sgm_in_the_best_pipeline(moto):
+    """Issue 16's moonshot on Motorcycle (never trained on): after the learned windows of the census cost,
+    the refinements of BEST_CLASSICAL (left-right check, speckles, filling) beat the preset itself, and
+    SGM on the same cost in the same pipeline."""
+    pipeline = {k: BEST_CLASSICAL["params"][k] for k in ("lr_check", "speckles", "fill")}
+    learned = _bad2(moto, method="census+two-stream", **pipeline)
+    assert learned < _bad2(moto, method="best-classical") - 1
+    assert learned < _bad2(moto, method="sgm", cost="census", **pipeline)
+
+
+def test_ad_census_windows_beat_the_box_and_sgm_on_the_same_cost(moto):
+    learned = _bad2(moto, method="ad-census+two-stream")
+    for method in ("box", "sgm"):
+        assert learned < _bad2(moto, method=method, cost="ad-census"), method
