@@ -28,7 +28,9 @@ TRACED = {"wta": {"method": "wta"}, "box": {"method": "box"}, "guided": {"method
 #: tiled), two ranges at one size: the growth with D separates the volumes from the planes.
 RESIDENT = {"opencv-sgbm": [(2000, 3000, 128), (2000, 3000, 256)],
             "two-stream": [(500, 741, 48), (500, 741, 96)],
-            "census+two-stream": [(500, 741, 48), (500, 741, 96)]}
+            "census+two-stream": [(500, 741, 48), (500, 741, 96)],
+            "ad-census+two-stream": [(500, 741, 48), (500, 741, 96)],
+            "best-learned": [(500, 741, 48), (500, 741, 96)]}
 
 _RSS = """
 import sys, numpy as np, torch, stereo_edu as se
