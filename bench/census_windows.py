@@ -27,13 +27,13 @@ from pathlib import Path
 import stereo_edu as se
 from stereo_edu.data.samples import iter_dataset
 from stereo_edu.learned import CENSUS_CHECKPOINT, CENSUS_PAPER_CHECKPOINT
-from stereo_edu.pipeline import BEST_CLASSICAL
+from stereo_edu.pipeline import BEST_LEARNED
 
 ROOT = Path(__file__).resolve().parents[1]
 CLASSICAL = {"box": {}, "guided": {}, "sgm": {}}
 COSTS = ("census", "ad-census")
 #: The refinements of ``BEST_CLASSICAL``, after its SGM or after the learned windows.
-PIPELINE = {k: BEST_CLASSICAL["params"][k] for k in ("lr_check", "speckles", "fill")}
+PIPELINE = BEST_LEARNED["params"]
 
 
 def _metric(name: str) -> str:

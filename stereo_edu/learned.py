@@ -21,10 +21,9 @@ import numpy as np
 from . import registry
 from ._checks import check_max_disp, check_pair
 
-__all__ = ["AD_CENSUS_CHECKPOINT", "BEST_LEARNED", "CENSUS_CHECKPOINT", "CENSUS_PAPER_CHECKPOINT",
+__all__ = ["AD_CENSUS_CHECKPOINT", "CENSUS_CHECKPOINT", "CENSUS_PAPER_CHECKPOINT",
            "DEFAULT_CHECKPOINT", "FINETUNED_CHECKPOINT", "MAX_CHECKPOINT", "NONE_CHECKPOINT",
-           "SYNTHETIC_CHECKPOINT", "ad_census_two_stream", "best_learned", "census_two_stream", "two_stream",
-           "with_max_disp"]
+           "SYNTHETIC_CHECKPOINT", "ad_census_two_stream", "census_two_stream", "two_stream", "with_max_disp"]
 
 #: The default of ``"two-stream"`` (``data/checkpoints/`` of the repository): the weights of the
 #: synthetic network below and of its fine-tuned copy :data:`FINETUNED_CHECKPOINT`, interpolated
@@ -234,33 +233,3 @@ def ad_census_two_stream(left, right, max_disp: int, *, checkpoint=None, device:
     """
     return _run("ad-census+two-stream", left, right, max_disp, checkpoint, AD_CENSUS_CHECKPOINT, device,
                 cost="ad-census")
-
-
-def _best_learned() -> dict:
-    from .pipeline import BEST_CLASSICAL
-
-    return {"method": "census+two-stream",
-            "params": {k: BEST_CLASSICAL["params"][k] for k in ("lr_check", "speckles", "fill")}}
-
-
-#: The pipeline of :data:`stereo_edu.pipeline.BEST_CLASSICAL` with the learned windows of the census
-#: cost (``census+two-stream``) in place of its AD-Census + SGM: the same left-right check, speckle
-#: removal and filling after them.
-BEST_LEARNED = _best_learned()
-
-
-@registry.register_matcher("best-learned")
-def best_learned(left, right, max_disp: int, *, checkpoint=None, device: str = "cpu") -> np.ndarray:
-    """The :data:`BEST_LEARNED` pipeline as one method: ``se.match(..., method="best-learned")``.
-
-    :func:`census_two_stream` (``checkpoint`` and ``device`` go to it), then the refinements of
-    ``best-classical``: the left-right check (the network run a second time on the mirrored,
-    swapped pair), speckle removal and hole filling.  Dense.
-    """
-    from .pipeline import match
-
-    return match(left, right, max_disp, method=BEST_LEARNED["method"], checkpoint=checkpoint, device=device,
-                 **BEST_LEARNED["params"])
-
-
-best_learned.lr_checked = True              # se.match refuses a second check around it

@@ -22,7 +22,7 @@ from .ref import disparity as ref_disparity
 from .ref import fused
 from .ref._numba import available as numba_available
 
-__all__ = ["cost_volume", "aggregate", "match", "select", "refine", "BEST_CLASSICAL"]
+__all__ = ["cost_volume", "aggregate", "match", "select", "refine", "BEST_CLASSICAL", "BEST_LEARNED"]
 
 for _name, _fn in [("ad", ref_cost.ad), ("tad-grad", ref_cost.tad_grad), ("census", ref_cost.census),
                    ("zncc", ref_cost.zncc), ("ad-census", ref_cost.ad_census)]:
@@ -58,6 +58,26 @@ def best_classical(left, right, max_disp: int) -> np.ndarray:
 
 
 best_classical.lr_checked = True            # se.match refuses a second check around it
+
+#: :data:`BEST_CLASSICAL` with the learned windows of the census cost (``census+two-stream``,
+#: :mod:`stereo_edu.learned`) in place of its AD-Census + SGM: the same refinements after them.
+BEST_LEARNED = {"method": "census+two-stream",
+                "params": {k: BEST_CLASSICAL["params"][k] for k in ("lr_check", "speckles", "fill")}}
+
+
+@registry.register_matcher("best-learned")
+def best_learned(left, right, max_disp: int, *, checkpoint=None, device: str = "cpu") -> np.ndarray:
+    """The :data:`BEST_LEARNED` pipeline as one method: ``se.match(..., method="best-learned")``.
+
+    ``census+two-stream`` (``checkpoint`` and ``device`` go to it), then the refinements of
+    ``best-classical``: the left-right check (the network run a second time on the mirrored,
+    swapped pair), speckle removal and hole filling.  Dense.
+    """
+    return match(left, right, max_disp, method=BEST_LEARNED["method"], checkpoint=checkpoint, device=device,
+                 **BEST_LEARNED["params"])
+
+
+best_learned.lr_checked = True
 
 
 def cost_volume(left, right, max_disp: int, *, cost: str = "ad", **params) -> np.ndarray:

@@ -203,8 +203,7 @@ def test_ad_census_two_stream_runs_only_ad_census_checkpoints(tmp_path, pair):
 
 
 def test_best_learned_is_the_census_windows_with_the_best_pipelines_refinements(census_checkpoint, pair):
-    from stereo_edu.learned import BEST_LEARNED
-    from stereo_edu.pipeline import BEST_CLASSICAL
+    from stereo_edu.pipeline import BEST_CLASSICAL, BEST_LEARNED
 
     path = census_checkpoint[0]
     assert BEST_LEARNED["params"] == {"lr_check": True, "speckles": BEST_CLASSICAL["params"]["speckles"],

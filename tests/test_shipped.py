@@ -20,7 +20,7 @@ from stereo_edu.learned import (
     SYNTHETIC_CHECKPOINT,
 )
 from stereo_edu.nn.model import load_checkpoint
-from stereo_edu.pipeline import BEST_CLASSICAL
+from stereo_edu.pipeline import BEST_LEARNED
 from stereo_edu.train import TrainConfig, interpolate_weights, validate, validation_pairs
 
 SHIPPED = {"two-stream": DEFAULT_CHECKPOINT, "fine-tuned": FINETUNED_CHECKPOINT,
@@ -181,7 +181,7 @@ def test_the_learned_windows_take_the_place_of_sgm_in_the_best_pipeline(moto):
     """Issue 16's moonshot on Motorcycle (never trained on): after the learned windows of the census cost,
     the refinements of BEST_CLASSICAL (left-right check, speckles, filling) beat the preset itself, and
     SGM on the same cost in the same pipeline."""
-    pipeline = {k: BEST_CLASSICAL["params"][k] for k in ("lr_check", "speckles", "fill")}
+    pipeline = BEST_LEARNED["params"]
     learned = _bad2(moto, method="census+two-stream", **pipeline)
     assert learned < _bad2(moto, method="best-classical") - 1
     assert learned < _bad2(moto, method="sgm", cost="census", **pipeline)

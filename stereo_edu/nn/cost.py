@@ -9,13 +9,11 @@ their dtype and device.
 
 from __future__ import annotations
 
-import math
-
 import torch
 import torch.nn.functional as F
 
 from .._checks import check_max_disp, check_radius
-from ..ref.cost import AD_CENSUS_LAMBDAS, INVALID, _window_offsets
+from ..ref.cost import AD_CENSUS_LAMBDAS, INVALID, _check_number, _window_offsets, ad_census_scale
 from ._checks import check_pair
 
 __all__ = ["ad", "census", "ad_census", "feature_volume"]
@@ -162,14 +160,12 @@ def ad_census(left: torch.Tensor, right: torch.Tensor, max_disp: int, *, radius:
     >>> cost[0, :, 2, 3:10].argmin(dim=0).tolist(), cost[0, 3, 2, 0].item()
     ([2, 2, 2, 2, 2, 2, 2], 1.0)
     """
-    for name, value in (("lambda_census", lambda_census), ("lambda_ad", lambda_ad)):
-        if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0 \
-                or not math.isfinite(value):
-            raise ValueError(f"{name} must be a positive number, got {value!r}")
+    lambda_census = _check_number(lambda_census, "lambda_census", 0)     # the reference's checks
+    lambda_ad = _check_number(lambda_ad, "lambda_ad", 0)
     census_term = census(left, right, max_disp, radius=radius)
     ad_term = ad(left, right, max_disp)
     cost = (1 - torch.exp(-census_term / lambda_census)) + (1 - torch.exp(-ad_term / lambda_ad))
-    cost = cost * (1 / ((1 - math.exp(-1 / lambda_census)) + (1 - math.exp(-1 / lambda_ad))))
+    cost = cost * ad_census_scale(lambda_census, lambda_ad)
     D, W = cost.shape[1], cost.shape[-1]
     invalid = torch.arange(W, device=cost.device) < torch.arange(D, device=cost.device)[:, None]   # (D, W)
     return torch.where(invalid[:, None, :], INVALID, cost.clamp(max=1.0))

@@ -23,7 +23,7 @@ from .._checks import as_image, check_max_disp, check_pair, check_radius
 from ._numba import resolve
 
 __all__ = ["AD_INVALID", "INVALID", "ZNCC_EPS", "AD_CENSUS_LAMBDAS", "ad", "tad_grad", "census_transform",
-           "census", "zncc", "ad_census", "feature_volume"]
+           "census", "zncc", "ad_census", "ad_census_scale", "feature_volume"]
 
 #: Cost of AD where ``x - d < 0``: the largest AD of images in [0, 1].
 AD_INVALID = 1.0
@@ -539,35 +539,38 @@ def ad_census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int
     H, W, C = left.shape
     max_disp = check_max_disp(max_disp, W)
     radius = check_radius(radius, (H, W))
-    scale = np.float32(1 / ((1 - np.exp(-1 / lambda_census)) + (1 - np.exp(-1 / lambda_ad))))
     if resolve(impl) == "compiled":
+        scale = np.float32(ad_census_scale(lambda_census, lambda_ad))
         return _ad_census_compiled(left, right, max_disp, radius, lambda_census, lambda_ad, scale)
-    c = _census(left, right, max_disp, radius, "numpy")
-    a = _ad(left, right, max_disp, "numpy")
-    _rho(c, lambda_census)
-    _rho(a, lambda_ad)
-    c += a
-    c *= scale
-    np.minimum(c, np.float32(1), out=c)
-    for d in range(1, max_disp):
-        c[d, :, :d] = INVALID
-    return c
+    return _ad_census(left, right, max_disp, radius, lambda_census, lambda_ad, impl="numpy")
+
+
+def ad_census_scale(lambda_census: float, lambda_ad: float) -> float:
+    """The factor that maps AD-Census to [0, 1]: one over its largest value, both terms at 1.
+
+    Examples
+    --------
+    >>> round(ad_census_scale(0.3, 0.1), 4)
+    0.5091
+    """
+    return float(1 / ((1 - np.exp(-1 / lambda_census)) + (1 - np.exp(-1 / lambda_ad))))
 
 
 def _ad_census(left: np.ndarray, right: np.ndarray, max_disp: int, radius: int,
-               lambda_census: float = AD_CENSUS_LAMBDAS[0],
-               lambda_ad: float = AD_CENSUS_LAMBDAS[1]) -> np.ndarray:
-    """:func:`ad_census` of a checked pair ``(H, W, C)``, computed and returned in the pair's dtype.
+               lambda_census: float = AD_CENSUS_LAMBDAS[0], lambda_ad: float = AD_CENSUS_LAMBDAS[1],
+               impl: str = "auto") -> np.ndarray:
+    """:func:`ad_census` of a checked pair ``(H, W, C)`` by whole-volume steps, in the pair's dtype.
 
-    The same formula in whole-volume steps whose every constant has the pair's dtype:
-    :func:`stereo_edu.ref.model.forward` passes a float64 pair, to stay the float64 twin of
-    :func:`stereo_edu.nn.cost.ad_census`.  In float32 it equals :func:`ad_census` to rounding.
+    :func:`ad_census` runs it on float32 (``impl="numpy"``); :func:`stereo_edu.ref.model.forward`
+    passes a float64 pair, to stay the float64 twin of :func:`stereo_edu.nn.cost.ad_census`.
     """
     dtype = left.dtype.type
-    census_term = _census(left, right, max_disp, radius)
-    ad_term = _ad(left, right, max_disp)
-    cost = (1 - np.exp(-census_term / dtype(lambda_census))) + (1 - np.exp(-ad_term / dtype(lambda_ad)))
-    cost *= dtype(1 / ((1 - np.exp(-1 / lambda_census)) + (1 - np.exp(-1 / lambda_ad))))
+    cost = _census(left, right, max_disp, radius, impl)
+    ad_term = _ad(left, right, max_disp, impl)
+    _rho(cost, lambda_census)
+    _rho(ad_term, lambda_ad)
+    cost += ad_term
+    cost *= dtype(ad_census_scale(lambda_census, lambda_ad))
     np.minimum(cost, dtype(1), out=cost)
     for d in range(1, max_disp):
         cost[d, :, :d] = INVALID
@@ -575,10 +578,11 @@ def _ad_census(left: np.ndarray, right: np.ndarray, max_disp: int, radius: int,
 
 
 def _rho(cost: np.ndarray, lam: float) -> None:
-    """``cost <- 1 - exp(-cost / lam)`` in place, float32."""
-    cost *= np.float32(-1 / lam)
+    """``cost <- 1 - exp(-cost / lam)`` in place, in the cost's dtype."""
+    dtype = cost.dtype.type
+    cost *= dtype(-1 / lam)
     np.exp(cost, out=cost)
-    np.subtract(np.float32(1), cost, out=cost)
+    np.subtract(dtype(1), cost, out=cost)
 
 
 def _ad_census_compiled(left, right, max_disp, radius, lambda_census, lambda_ad, scale) -> np.ndarray:
