@@ -121,6 +121,33 @@ def test_subpixel_leaves_borders_nan_and_non_convex_alone():
     np.testing.assert_array_equal(out, [[0.0, 1.5, 1.0, nan, 2.0, 1.0]])
 
 
+def test_equiangular_recovers_the_vertex_of_a_v(rng):
+    """Two lines of slope +-s through the winner and its neighbours meet at the vertex; the
+    parabola through the same three costs is pulled towards the integer (pixel locking)."""
+    D, H, W = 8, 5, 7
+    vertex = rng.uniform(0.6, D - 1.6, (H, W))
+    cost = rng.uniform(0.5, 2.0, (H, W)) * np.abs(np.arange(D)[:, None, None] - vertex) + rng.random((H, W))
+    np.testing.assert_allclose(subpixel(cost, wta(cost), fit="equiangular"), vertex, atol=1e-9)
+    parabola = subpixel(cost, wta(cost))
+    assert np.all(np.abs(parabola - wta(cost)) <= np.abs(vertex - wta(cost)) + 1e-12)
+    assert np.abs(parabola - vertex).max() > 0.05
+
+
+def test_equiangular_keeps_the_rules_of_the_parabola():
+    """Borders, NaN, flat and concave triples are left alone by both fits; a tie clips to +0.5."""
+    cost = np.array([[0.0, 4.0, 0.0, 2.0, 1.0, 0.0],
+                     [5.0, 1.0, 0.0, 0.0, 2.0, 1.0],
+                     [5.0, 0.0, 0.0, 1.0, 0.0, 0.0]])[:, None, :].astype(np.float32)
+    disp = np.array([[0.0, 1.0, 1.0, nan, 2.0, 1.0]])
+    np.testing.assert_array_equal(subpixel(cost, disp, fit="equiangular"), [[0.0, 1.5, 1.0, nan, 2.0, 1.0]])
+
+
+@pytest.mark.parametrize("fit", ["linear", None, 1])
+def test_subpixel_bad_fit(fit):
+    with pytest.raises(ValueError, match=r"fit must be one of 'parabola', 'equiangular', got"):
+        subpixel(np.zeros((3, 1, 3)), np.zeros((1, 3)), fit=fit)
+
+
 @pytest.mark.parametrize("disp, match", [
     (np.array([[0.5, 1, 1]]), r"integer disparities in 0\.\.2 .* or NaN, got 0\.5 at \(y, x\) = \(0, 0\)"),
     (np.array([[0.0, 3.0, 1.0]]), r"integer disparities in 0\.\.2 .* or NaN, got 3 at \(y, x\) = \(0, 1\)"),

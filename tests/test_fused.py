@@ -5,7 +5,7 @@ import pytest
 
 import stereo_edu as se
 from stereo_edu._checks import check_pair
-from stereo_edu.pipeline import BEST_CLASSICAL
+from stereo_edu.pipeline import BEST_CLASSICAL, select
 from stereo_edu.ref import fused
 from stereo_edu.ref.cost import INVALID, ad_census
 from stereo_edu.ref.disparity import wta_both_views
@@ -67,6 +67,51 @@ def test_fused_equals_the_stages_on_motorcycle():
         np.testing.assert_array_equal(g, w)
 
 
+@pytest.mark.parametrize("subpixel", [None, "parabola", "equiangular"])
+@pytest.mark.parametrize("lr", [dict(lr_check=False), dict(lr_check=True),
+                                dict(lr_check=True, lr_threshold=0.0)])
+def test_fused_select_equals_select_on_its_cost(rng, subpixel, lr):
+    """The check on both views' integer winners, then the subpixel offset: as ``se.select`` does on
+    the volume SGM makes of the fused pass's own cost, to the bit."""
+    right = rng.integers(0, 256, (13, 21, 3), dtype=np.uint8)
+    left = np.roll(right, 2, axis=1)
+    left[4:9, 6:12] = rng.integers(0, 256, (5, 6, 3))             # a patch the right view lacks
+    sgm_params = dict(p1=0.1, p2=1.5, adaptive_p2=True)
+    got = fused.ad_census_sgm_select(left, right, 7, radius=1, subpixel=subpixel, **lr, **sgm_params)
+    volume = sgm(fused.ad_census_8bit(left, right, 7, radius=1), check_pair(left, right)[0], **sgm_params)
+    want = select(volume, subpixel=subpixel or False, **lr)
+    assert got.dtype == np.float32
+    np.testing.assert_array_equal(got, want)
+    if subpixel:
+        assert np.any(got != np.round(got))
+    if lr["lr_check"]:
+        assert np.isnan(got).any()
+
+
+def test_match_takes_the_fused_pass_with_subpixel(rng, monkeypatch):
+    """``se.match`` with ``subpixel`` still runs the fused pass, and the stages agree with it."""
+    left, right = _pair(rng, (12, 30, 3), shift=3)
+    calls = []
+    real = fused.ad_census_sgm_select
+    monkeypatch.setattr(fused, "ad_census_sgm_select", lambda *a, **k: calls.append(k) or real(*a, **k))
+    kw = dict(cost="ad-census", method="sgm", cost_params=dict(radius=1), subpixel="equiangular",
+              lr_check=True)
+    got = se.match(left, right, 6, **kw)
+    assert calls and calls[0]["subpixel"] == "equiangular"
+    np.testing.assert_allclose(got, se.match(left, right, 6, fuse=False, **kw), atol=1e-6, equal_nan=True)
+
+
+def test_fused_select_bad_options(rng):
+    left, right = _pair(rng, (6, 12, 3))
+    with pytest.raises(ValueError, match="subpixel must be True, False or one of 'parabola', 'equiangular', "
+                                         "got 'cubic'"):
+        fused.ad_census_sgm_select(left, right, 4, subpixel="cubic")
+    with pytest.raises(ValueError, match="lr_check must be True or False, got 'yes'"):
+        fused.ad_census_sgm_select(left, right, 4, lr_check="yes")
+    with pytest.raises(ValueError, match="threshold must be"):
+        fused.ad_census_sgm_select(left, right, 4, lr_check=True, lr_threshold=-1.0)
+
+
 @pytest.mark.parametrize("k", [0, 2, 5])
 def test_shifted_texture_gives_k(rng, k):
     left, right = _pair(rng, (16, 40, 3), shift=k)
@@ -113,27 +158,30 @@ def test_bad_inputs(rng):
 # se.match ---------------------------------------------------------------------------------------
 
 def test_match_fuses_the_best_pipeline_and_agrees_with_the_stages(monkeypatch):
-    """On Motorcycle the fused and the staged pipeline differ in one pixel of 370,500 (a tie to
-    float32 rounding of the AD term), and their bad-2 agrees to 1e-4 %."""
+    """On Motorcycle the fused and the staged pipeline differ where two hypotheses tie to the
+    float32 rounding of the AD term (a few pixels of 370,500), and by that rounding in the
+    subpixel offsets; their bad-2 agrees to 1e-3 %."""
     s = se.load_sample("motorcycle")
-    kw = dict(cost=BEST_CLASSICAL["cost"], method=BEST_CLASSICAL["method"], **BEST_CLASSICAL["params"])
+    kw = dict(cost=BEST_CLASSICAL["cost"], method=BEST_CLASSICAL["method"],
+              cost_params=BEST_CLASSICAL.get("cost_params"), **BEST_CLASSICAL["params"])
     calls = []
-    real = fused.ad_census_sgm
-    monkeypatch.setattr(fused, "ad_census_sgm", lambda *a, **k: calls.append(1) or real(*a, **k))
+    real = fused.ad_census_sgm_select
+    monkeypatch.setattr(fused, "ad_census_sgm_select", lambda *a, **k: calls.append(1) or real(*a, **k))
     fast = se.match(s.left, s.right, s.max_disp, **kw)
     assert calls, "se.match did not take the fused pass"
     staged = se.match(s.left, s.right, s.max_disp, fuse=False, **kw)
     assert len(calls) == 1
-    same = (fast == staged) | (np.isnan(fast) & np.isnan(staged))
-    assert (~same).sum() <= 5
+    same = (np.abs(fast - staged) < 1e-3) | (np.isnan(fast) & np.isnan(staged))
+    assert (~same).sum() <= 20
     bad2 = [se.evaluate(d, s.disp_gt, valid=s.valid)["bad2"] for d in (fast, staged)]
     assert abs(bad2[0] - bad2[1]) < 1e-3
 
 
-@pytest.mark.parametrize("kwargs", [dict(subpixel=True), dict(cost="census"), dict(method="box"),
+@pytest.mark.parametrize("kwargs", [dict(cost="census"), dict(method="box"),
                                     dict(impl="fast"), dict(cost_params={"impl": "numpy"})])
 def test_match_runs_the_stages_where_fusing_does_not_apply(rng, monkeypatch, kwargs):
-    monkeypatch.setattr(fused, "ad_census_sgm", lambda *a, **k: pytest.fail("fused where it does not apply"))
+    monkeypatch.setattr(fused, "ad_census_sgm_select",
+                        lambda *a, **k: pytest.fail("fused where it does not apply"))
     left, right = _pair(rng, (10, 16, 3))
     base = dict(cost="ad-census", method="sgm")
     se.match(left, right, 4, **{**base, **kwargs})

@@ -18,9 +18,9 @@ from .._checks import check_disp, check_volume
 from ._numba import resolve
 from .refine import _float, _positive, fill_holes, remove_speckles, weighted_median  # the checks, shared
 
-__all__ = ["wta", "soft_argmin", "local_soft_argmin", "subpixel", "right_disparity", "wta_both_views",
-           "lr_check",
-           "remove_speckles", "fill_holes", "weighted_median", "disparity_loss", "likelihood_loss"]
+__all__ = ["wta", "soft_argmin", "local_soft_argmin", "subpixel", "SUBPIXEL_FITS", "check_fit",
+           "subpixel_fit", "right_disparity", "wta_both_views", "lr_check", "remove_speckles", "fill_holes",
+           "weighted_median", "disparity_loss", "likelihood_loss"]
 
 
 def _compiled_argmin(cost: np.ndarray, impl, left: bool, right: bool) -> tuple | None:
@@ -163,8 +163,30 @@ def check_window_radius(radius) -> int:
     return int(radius)
 
 
-def subpixel(cost: np.ndarray, disp: np.ndarray) -> np.ndarray:
-    """Refine integer disparities by the vertex of the parabola through three costs.
+#: The curves :func:`subpixel` fits through three costs.
+SUBPIXEL_FITS = ("parabola", "equiangular")
+
+
+def check_fit(fit) -> str:
+    """A name from :data:`SUBPIXEL_FITS`; anything else is refused, by name."""
+    if not isinstance(fit, str) or fit not in SUBPIXEL_FITS:
+        raise ValueError(f"fit must be one of {', '.join(map(repr, SUBPIXEL_FITS))}, got {fit!r}")
+    return fit
+
+
+def subpixel_fit(subpixel) -> str | None:
+    """The ``subpixel`` switch of ``se.match`` and ``se.select`` as a curve's name: True is the
+    parabola, False None; a name from :data:`SUBPIXEL_FITS` stays itself."""
+    if isinstance(subpixel, bool | np.bool_):
+        return "parabola" if subpixel else None
+    if isinstance(subpixel, str) and subpixel in SUBPIXEL_FITS:
+        return subpixel
+    raise ValueError(f"subpixel must be True, False or one of {', '.join(map(repr, SUBPIXEL_FITS))}, "
+                     f"got {subpixel!r}")
+
+
+def subpixel(cost: np.ndarray, disp: np.ndarray, *, fit: str = "parabola") -> np.ndarray:
+    """Refine integer disparities by the vertex of a curve through three costs.
 
     Parameters
     ----------
@@ -172,6 +194,8 @@ def subpixel(cost: np.ndarray, disp: np.ndarray) -> np.ndarray:
         The cost volume that ``disp`` was selected from.
     disp : (H, W) ndarray
         Integer disparities in ``0 .. D - 1`` (as from :func:`wta`), NaN where none.
+    fit : {"parabola", "equiangular"}
+        The curve: a parabola, or two lines of equal and opposite slope.
 
     Returns
     -------
@@ -182,13 +206,20 @@ def subpixel(cost: np.ndarray, disp: np.ndarray) -> np.ndarray:
     Notes
     -----
     With ``c-, c0, c+`` the costs at ``d - 1, d, d + 1``, the parabola through them
-    has its vertex at ``delta = (c- - c+) / (2 (c- - 2 c0 + c+))``, clipped to
-    ``[-0.5, 0.5]`` so that the refined value stays in the winner's pixel.
+    has its vertex at ``delta = (c- - c+) / (2 (c- - 2 c0 + c+))``.  The equiangular
+    fit puts a line through the winner and its higher neighbour and the mirrored line
+    through the lower one: ``delta = (c- - c+) / (2 (max(c-, c+) - c0))``.  A cost that
+    grows like ``|d - d*|`` near its minimum (census, absolute differences, their
+    aggregates) is fitted exactly by the lines, while the parabola pulls the estimate
+    towards the integer ("pixel locking", Shimizu and Okutomi 2005).  Either ``delta``
+    is clipped to ``[-0.5, 0.5]`` so that the refined value stays in the winner's pixel.
 
     References
     ----------
     D. Scharstein and R. Szeliski, "A taxonomy and evaluation of dense
     two-frame stereo correspondence algorithms", IJCV 47, 2002, Sec. 5.
+    M. Shimizu and M. Okutomi, "Sub-pixel estimation error cancellation on
+    area-based matching", IJCV 63(3), 2005.
 
     Examples
     --------
@@ -196,7 +227,11 @@ def subpixel(cost: np.ndarray, disp: np.ndarray) -> np.ndarray:
     >>> cost = ((d - 1.3) ** 2)[:, None, None]                 # a parabola with vertex 1.3
     >>> subpixel(cost, wta(cost))
     array([[1.3]])
+    >>> cost = np.abs(d - 1.3)[:, None, None]                  # a V with vertex 1.3
+    >>> subpixel(cost, wta(cost), fit="equiangular")
+    array([[1.3]])
     """
+    fit = check_fit(fit)
     cost = check_volume(cost)
     D, H, W = cost.shape
     disp = check_disp(disp, "disp", shape=(H, W))
@@ -209,9 +244,10 @@ def subpixel(cost: np.ndarray, disp: np.ndarray) -> np.ndarray:
     d = np.where(known, disp, 0).astype(np.intp)[None]              # (1, H, W)
     c_lo, c_0, c_hi = (np.take_along_axis(cost, np.clip(d + k, 0, D - 1), axis=0)[0].astype(_float(cost))
                        for k in (-1, 0, 1))
-    curvature = c_lo - 2 * c_0 + c_hi
+    curvature = c_lo - 2 * c_0 + c_hi               # > 0: strictly convex, which both fits need
+    denominator = 2 * curvature if fit == "parabola" else 2 * (np.maximum(c_lo, c_hi) - c_0)
     inner = known & (d[0] > 0) & (d[0] < D - 1) & (curvature > 0)
-    delta = np.divide(c_lo - c_hi, 2 * curvature, out=np.zeros_like(curvature), where=inner)
+    delta = np.divide(c_lo - c_hi, denominator, out=np.zeros_like(curvature), where=inner)
     return disp.astype(_float(cost)) + np.clip(delta, -0.5, 0.5)
 
 

@@ -35,8 +35,10 @@ from .._checks import check_bool, check_max_disp, check_pair, check_radius
 from . import cost as _cost
 from . import sgm as _sgm
 from ._numba import available
+from .disparity import lr_check as lr_check_maps
+from .disparity import subpixel_fit
 
-__all__ = ["eight_bit", "ad_census_8bit", "ad_census_sgm"]
+__all__ = ["eight_bit", "ad_census_8bit", "ad_census_sgm", "ad_census_sgm_select"]
 
 
 def eight_bit(image: np.ndarray) -> np.ndarray | None:
@@ -160,8 +162,47 @@ def ad_census_sgm(left, right, max_disp: int, *, radius: int = 3, lambda_census:
     >>> disp[:, 3:].min(), disp[:, 3:].max()
     (np.float32(3.0), np.float32(3.0))
     """
+    disp_left, disp_right, _ = _sgm_wta(left, right, max_disp, None, radius, lambda_census, lambda_ad,
+                                        p1, p2, paths, adaptive_p2)
+    return disp_left, disp_right
+
+
+def ad_census_sgm_select(left, right, max_disp: int, *, subpixel: bool | str | None = False,
+                         lr_check: bool = False, lr_threshold: float = 1.0, radius: int = 3,
+                         lambda_census: float = 0.3, lambda_ad: float = 0.1, p1: float = _sgm.DEFAULT_P1,
+                         p2: float = _sgm.DEFAULT_P2, paths=8, adaptive_p2: bool = False) -> np.ndarray:
+    """The left view's disparity after AD-Census, SGM and the selection of ``stereo_edu.select``.
+
+    Winner-take-all, then the left-right check on the integer winners of both views (with
+    ``lr_check``: NaN where they disagree by more than ``lr_threshold``), then the subpixel
+    offset by the curve ``subpixel`` (True or ``"parabola"``, ``"equiangular"``; False or None:
+    none) through the
+    aggregated costs: what :func:`stereo_edu.pipeline.select` gives on the volume of
+    :func:`ad_census_8bit` after :func:`stereo_edu.ref.sgm.sgm`, without either volume.
+    The other parameters are :func:`ad_census_sgm`'s.
+
+    Examples
+    --------
+    >>> d = np.arange(24.0)
+    >>> right = np.tile((128 + 100 * np.sin(d)).astype(np.uint8), (9, 1))
+    >>> left = np.roll(right, 3, axis=1)          # left[x] = right[x - 3]
+    >>> disp = ad_census_sgm_select(left, right, 6, radius=1, subpixel="equiangular", lr_check=True)
+    >>> bool(np.abs(disp[:, 4:-1] - 3).max() < 0.5)
+    True
+    """
+    fit = None if subpixel is None else subpixel_fit(subpixel)
+    lr_check = check_bool("lr_check", lr_check)
+    disp, disp_right, offset = _sgm_wta(left, right, max_disp, fit, radius, lambda_census, lambda_ad,
+                                        p1, p2, paths, adaptive_p2)
+    if lr_check:
+        disp = lr_check_maps(disp, disp_right, threshold=lr_threshold)
+    return disp + offset if fit else disp
+
+
+def _sgm_wta(left, right, max_disp, fit, radius, lambda_census, lambda_ad, p1, p2, paths, adaptive_p2):
+    """Both views' winners and the left one's subpixel offsets (zeros without ``fit``), checked inputs."""
     _need_numba()
-    from ._compiled.fused import sgm_wta
+    from ._compiled.fused import FITS, sgm_wta
     from ._compiled.sgm import ORDER
 
     left, right, max_disp, inputs, tables = _inputs(left, right, max_disp, radius, lambda_census, lambda_ad)
@@ -173,4 +214,4 @@ def ad_census_sgm(left, right, max_disp: int, *, radius: int = 3, lambda_census:
     grey = _sgm.grey_levels(left)                                # for adaptive P2
     use = np.array([r in dirs for r in ORDER])
     store = _scratch((H, W, max_disp))
-    return sgm_wta(*inputs, *tables, use, p1, p2, grey, adaptive, np.float32(1 / len(dirs)), store)
+    return sgm_wta(*inputs, *tables, use, p1, p2, grey, adaptive, np.float32(1 / len(dirs)), store, FITS[fit])

@@ -148,13 +148,30 @@ def _vertical(cost, prev, cur, m_prev, m_cur, p2row, p1, dx, first, acc, add):
         m_bits[x] = _min_at(bits, x)
 
 
+#: ``fit`` codes of :func:`sgm_wta`: none, or the curves of :func:`stereo_edu.ref.disparity.subpixel`.
+FITS = {None: 0, "parabola": 1, "equiangular": 2}
+
+
 @_jit
-def _wta_row(acc, other, scale, y, s, best_r, arg_r, disp_l, disp_r):
+def _vertex(c_lo, c_0, c_hi, fit):
+    """The subpixel offset of :func:`stereo_edu.ref.disparity.subpixel`, in its float32 arithmetic."""
+    two, half = np.float32(2), np.float32(0.5)
+    curvature = c_lo - two * c_0 + c_hi
+    if not curvature > 0:
+        return np.float32(0)
+    denominator = two * curvature if fit == 1 else two * (max(c_lo, c_hi) - c_0)
+    return min(max((c_lo - c_hi) / denominator, -half), half)
+
+
+@_jit
+def _wta_row(acc, other, scale, y, s, best_r, arg_r, disp_l, disp_r, offset, fit):
     """Row ``y`` of both views' argmin of ``(acc + other) * scale``: the two halves' sums of a row.
 
     ``s`` (D,) float32, ``best_r`` (W,) float32, ``arg_r`` (W,) int32 scratch; ties go to the
     smallest d, as ``np.argmin``.  The sums are non-negative, so their int32 bit patterns order
-    them alike and the minimum over d is an integer reduction, which vectorises.
+    them alike and the minimum over d is an integer reduction, which vectorises.  With ``fit``
+    (:data:`FITS`), ``offset[y, x]`` gets the subpixel offset of the left view's winner: the
+    vertex of that curve through its neighbours' sums.
     """
     W, D = acc.shape
     bits = s.view(np.int32)
@@ -169,6 +186,8 @@ def _wta_row(acc, other, scale, y, s, best_r, arg_r, disp_l, disp_r):
         for d in range(D):                          # the first minimum
             if bits[d] == mn:
                 disp_l[y, x] = d
+                if fit != 0 and 0 < d < D - 1:
+                    offset[y, x] = _vertex(s[d - 1], s[d], s[d + 1], fit)
                 break
         start = np.uint64(W - 1 - x)                # right pixel x - d is [start + d]
         for d in range(min(D, x + 1)):
@@ -182,7 +201,7 @@ def _wta_row(acc, other, scale, y, s, best_r, arg_r, disp_l, disp_r):
 
 @_jit
 def _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, grey, adaptive, backward, i0, i1,
-          rows, m, store, scale, disp_l, disp_r):
+          rows, m, store, scale, disp_l, disp_r, offset, fit):
     """Steps ``i0 .. i1 - 1`` of a pass (step i at row ``i``, or ``H - 1 - i`` for the backward one):
     the sum of four paths' L_r, ORDER[0:4] top down or ORDER[4:8] bottom up.
 
@@ -227,12 +246,14 @@ def _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, grey,
         if not add:                                 # no path of this half is used
             acc[:] = 0
         if combine:
-            _wta_row(acc, store[y], scale, y, s, best_r, arg_r, disp_l, disp_r)
+            _wta_row(acc, store[y], scale, y, s, best_r, arg_r, disp_l, disp_r, offset, fit)
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def sgm_wta(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, grey, adaptive, scale, store):
-    """Winner-take-all disparities of both views, (H, W) float32 each, of ``scale * sum_r L_r``.
+def sgm_wta(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, grey, adaptive, scale, store,
+            fit):
+    """Winner-take-all disparities of both views, (H, W) float32 each, of ``scale * sum_r L_r``, and
+    the subpixel offsets of the left view's by ``fit`` ((H, W) float32; :data:`FITS`, 0: zeros).
 
     The forward pass (top down) and the backward one (bottom up) run on two threads, each
     first to the middle row, storing its rows' sums into the (H, W, D) float32 ``store`` (the
@@ -243,6 +264,7 @@ def sgm_wta(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, gre
     """
     H, W, D = store.shape
     disp_l, disp_r = np.zeros((H, W), np.float32), np.zeros((H, W), np.float32)
+    offset = np.zeros((H, W), np.float32)
     rows = np.full((2, 2, 3, W, D + 2), np.inf, np.float32)        # each pass's vertical paths
     m = np.empty((2, 2, 3, W), np.float32)
     middle = (H // 2, H - H // 2)                                  # steps of each pass to the middle
@@ -250,8 +272,8 @@ def sgm_wta(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, gre
         for h in numba.prange(2):
             i0, i1 = (0, middle[h]) if part == 0 else (middle[h], H)
             _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, grey, adaptive, h == 1,
-                  i0, i1, rows[h], m[h], store, scale, disp_l, disp_r)
-    return disp_l, disp_r
+                  i0, i1, rows[h], m[h], store, scale, disp_l, disp_r, offset, fit)
+    return disp_l, disp_r, offset
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
