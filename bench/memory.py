@@ -1,6 +1,6 @@
 """Measure the peak memory of se.match per method, as the table stereo_edu.memory.MATCH_PEAK holds it.
 
-    python bench/memory.py
+    python bench/memory.py [--only KIND,KIND]
 
 For each method: the peak at two sizes, solved for ``volumes * D*H*W*4 + planes * H*W*4`` bytes and
 printed beside the table's entry.  NumPy's allocations are traced with tracemalloc, on crops of
@@ -23,7 +23,8 @@ from stereo_edu.memory import MATCH_PEAK
 SIZES = [(250, 370, 32), (500, 741, 64)]
 TRACED = {"wta": {"method": "wta"}, "box": {"method": "box"}, "guided": {"method": "guided"},
           "sgm": {"method": "sgm"}, "bilateral": {"method": "bilateral"}, "cross": {"method": "cross"},
-          "fused": {"method": "sgm", "cost": "ad-census"}, "best-classical": {"method": "best-classical"}}
+          "fused": {"method": "sgm", "cost": "ad-census"}, "best-classical": {"method": "best-classical"},
+          "cross-sgm": {"method": "cross-sgm", "cost": "ad-census"}}
 #: The resident size grows in pages and pools, so these are measured on bigger pairs (Motorcycle
 #: tiled), two ranges at one size: the growth with D separates the volumes from the planes.
 RESIDENT = {"opencv-sgbm": [(2000, 3000, 128), (2000, 3000, 256)],
@@ -71,9 +72,20 @@ def resident_peak(h, w, D, method) -> int:
 
 
 def main() -> None:
+    import argparse
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--only", help="comma-separated kinds to measure (default: all)")
+    args = p.parse_args()
+    kinds = [*TRACED, *RESIDENT]
+    if args.only:
+        unknown = set(args.only.split(",")) - set(kinds)
+        if unknown:
+            raise SystemExit(f"--only: unknown kinds {sorted(unknown)}; known: {', '.join(kinds)}")
+        kinds = args.only.split(",")
     s = se.load_sample("motorcycle")
     print(f"{'kind':18s} {'measured volumes':>17s} {'planes':>7s}   {'table volumes':>13s} {'planes':>7s}")
-    for kind in [*TRACED, *RESIDENT]:
+    for kind in kinds:
         peaks, rows = [], []
         for h, w, D in RESIDENT.get(kind, SIZES):
             left, right = np.ascontiguousarray(s.left[:h, :w]), np.ascontiguousarray(s.right[:h, :w])
@@ -81,7 +93,7 @@ def main() -> None:
                          else resident_peak(h, w, D, kind))
             rows.append([4 * h * w * D, 4 * h * w])
         volumes, planes = np.linalg.solve(np.array(rows, float), np.array(peaks, float))
-        table = MATCH_PEAK[kind]
+        table = MATCH_PEAK.get(kind, (float("nan"), float("nan")))
         print(f"{kind:18s} {volumes:17.2f} {planes:7.1f}   {table[0]:13.2f} {table[1]:7.1f}", flush=True)
 
 

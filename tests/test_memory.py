@@ -33,7 +33,8 @@ SIZES = [(200, 300, 24), (420, 640, 48)]
     ("wta", {"method": "wta"}), ("box", {"method": "box", "cost": "census"}),
     ("guided", {"method": "guided"}),
     ("sgm", {"method": "sgm", "lr_check": True}), ("bilateral", {"method": "bilateral"}),
-    ("cross", {"method": "cross"}), ("fused", {"method": "sgm", "cost": "ad-census"}),
+    ("cross", {"method": "cross"}), ("cross-sgm", {"method": "cross-sgm", "cost": "ad-census"}),
+    ("fused", {"method": "sgm", "cost": "ad-census"}),
     ("best-classical", {"method": "best-classical"}),
 ])
 def test_classical_estimates_are_within_30_percent_of_the_measured_peak(moto, kind, kw):

@@ -18,7 +18,7 @@ from .._checks import as_image, check_radius, check_volume
 from ._numba import resolve
 
 __all__ = ["BOX_IMPLS", "GUIDED_IMPLS", "window_count", "box_sum", "box", "guided", "bilateral", "cross",
-           "sgm"]
+           "cross_sgm", "sgm"]
 
 BOX_IMPLS = ("integral", "running", "opencv")
 #: The implementations of :func:`guided`; "auto" is "compiled" where Numba imports, else "fast".
@@ -405,4 +405,5 @@ def guided(cost: np.ndarray, left: np.ndarray, right: np.ndarray | None = None, 
 # The edge-aware and global methods live in their own modules; this is their public home.
 from .bilateral import bilateral  # noqa: E402
 from .cross import cross  # noqa: E402
+from .cross_sgm import cross_sgm  # noqa: E402
 from .sgm import sgm  # noqa: E402
