@@ -25,13 +25,14 @@ def benchmark_metrics(name: str) -> tuple[str, ...]:
     """The metrics a pair's benchmark ranks by, first the headline, as keys of :func:`stereo_edu.evaluate`.
 
     KITTI (a name starting with ``kitti``): D1 (2015's ranking), bad-3 (2012's "Out" at 3 px),
-    EPE.  Middlebury 2001-2006 (``middlebury200*``): bad-1, the threshold of their tables, then
-    bad-2, EPE.  Anything else (MiddEval3, ETH3D, the Motorcycle sample): bad-2, bad-1, EPE.
+    EPE.  Middlebury 2001-2006 (``middlebury200*``) and ETH3D (``eth3d*``): bad-1, the threshold
+    of their tables, then bad-2, EPE.  Anything else (MiddEval3, the Motorcycle sample): bad-2,
+    bad-1, EPE.
     """
     name = str(name).lower()
     if name.startswith("kitti"):
         return ("d1", "bad3", "epe")
-    if name.startswith("middlebury200"):
+    if name.startswith(("middlebury200", "eth3d")):
         return ("bad1", "bad2", "epe")
     return ("bad2", "bad1", "epe")
 

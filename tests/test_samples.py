@@ -89,6 +89,20 @@ def test_middlebury_scene_folder(tmp_path, rng):
     assert not s.nonocc[0, 0] and not s.nonocc[1, 1] and s.nonocc.sum() == disp.size - 2
 
 
+def test_eth3d_scene_is_named_and_ranged_as_eth3d(tmp_path, rng):
+    """ETH3D's calib.txt gives the width as ndisp: the scene is ETH3D's, scored by bad-1, at 64."""
+    from stereo_edu.compare import benchmark_metrics
+    from stereo_edu.data.samples import ETH3D_MAX_DISP
+
+    _write_scene(tmp_path / "electro_1l", rng, W=72)
+    calib = (tmp_path / "electro_1l" / "calib.txt")
+    text = calib.read_text()
+    calib.write_text(text.replace("ndisp=70", "ndisp=72").replace("width=741", "width=72"))
+    s = load_middlebury_scene(tmp_path / "electro_1l")
+    assert s.name == "eth3d/electro_1l" and s.max_disp == ETH3D_MAX_DISP == 64
+    assert benchmark_metrics(s.name)[0] == "bad1"
+
+
 def test_middlebury_scene_missing_ground_truth(tmp_path, rng):
     _write_scene(tmp_path / "Toy", rng)
     (tmp_path / "Toy" / "disp0GT.pfm").unlink()

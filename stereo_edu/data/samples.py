@@ -183,13 +183,21 @@ def load_sample(name: str) -> StereoSample:
     )
 
 
+#: The search range of an ETH3D two-view pair: its ground truth stays below 64 px at the
+#: low-res size, and its ``calib.txt`` gives the image width as ``ndisp``.
+ETH3D_MAX_DISP = 64
+
+
 def load_middlebury_scene(folder) -> StereoSample:
-    """Load one scene folder in MiddEval3 layout.
+    """Load one scene folder in MiddEval3 layout (ETH3D's two-view scenes too).
 
     Reads ``im0.png``, ``im1.png``, ``disp0GT.pfm`` (``inf`` = unknown),
     ``mask0nocc.png`` when present and ``calib.txt`` when present
     (``max_disp`` = its ``ndisp``; without it, one more than the largest
-    ground-truth disparity).
+    ground-truth disparity).  A scene whose ``ndisp`` is at least its width is
+    ETH3D's: it is named ``eth3d/SCENE``, so that it is scored by ETH3D's
+    bad-1 (:func:`stereo_edu.compare.benchmark_metrics`), with ``max_disp``
+    :data:`ETH3D_MAX_DISP`.
     """
     folder = Path(folder)
     if not folder.is_dir():
@@ -205,6 +213,8 @@ def load_middlebury_scene(folder) -> StereoSample:
     if finite.size == 0:
         raise ValueError(f"{folder / 'disp0GT.pfm'}: no pixel has ground truth (every value is inf or NaN)")
     max_disp = calib.ndisp if calib is not None else int(np.ceil(finite.max())) + 1
+    if calib is not None and calib.ndisp >= calib.width:     # ETH3D's files put the width there
+        return _sample(f"eth3d/{folder.name}", left, right, disp_gt, nonocc, ETH3D_MAX_DISP, calib)
     return _sample(folder.name, left, right, disp_gt, nonocc, max_disp, calib)
 
 
