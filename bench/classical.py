@@ -84,14 +84,16 @@ def main() -> None:
               f"{speedup:.1f}x faster (target >= 5x) {'ok' if speedup >= 5 else 'MISSED'}")
 
     cost, method, kwargs = BEST_CLASSICAL["cost"], BEST_CLASSICAL["method"], BEST_CLASSICAL["params"]
+    cost_params = BEST_CLASSICAL["cost_params"] or None
     peer = lambda: fill_holes(opencv_sgbm(s.left, s.right, s.max_disp))                        # noqa: E731
     for fuse in (True, False):
         best = functools.partial(se.match, s.left, s.right, s.max_disp, cost=cost, method=method, fuse=fuse,
-                                 **kwargs)
+                                 cost_params=cost_params, **kwargs)
         ratio, t_best, t_peer = paired_ratio(best, peer, max(rep, 5))
         how = "fused (se.match's default)" if fuse else "stage by stage (fuse=False)"
         target = f"(target <= 5x) {'ok' if ratio <= 5 else 'MISSED'}" if fuse else ""
-        print(f"\nbest pipeline ({cost} + {method}, {kwargs}), {how}: {1e3 * t_best:.0f} ms; "
+        print(f"\nbest pipeline ({cost} {cost_params or ''} + {method}, {kwargs}), {how}: "
+              f"{1e3 * t_best:.0f} ms; "
               f"OpenCV SGBM + fill {1e3 * t_peer:.0f} ms: {ratio:.1f}x, median of {max(rep, 5)} paired runs "
               f"{target}")
     print("where the fused pipeline's time goes (each stage alone, median of", rep, "runs):")
@@ -101,27 +103,28 @@ def main() -> None:
 
 def pipeline_stages(s, rep: int) -> list[tuple[str, float]]:
     """The stages of :data:`BEST_CLASSICAL` as ``se.match`` runs them, each timed on its own input."""
-    p = BEST_CLASSICAL["params"]
-    left, right = check_pair(s.left, s.right)
-    sgm_params = dict(p1=p["p1"], p2=p["p2"], adaptive_p2=p["adaptive_p2"])
-    disp, disp_right = fused.ad_census_sgm(s.left, s.right, s.max_disp, **sgm_params)
-    checked = ref_disp.lr_check(disp, disp_right)
-    speckled = ref_disp.remove_speckles(checked, max_size=p["speckles"])
+    p, cost_params = BEST_CLASSICAL["params"], BEST_CLASSICAL["cost_params"]
+    left, _ = check_pair(s.left, s.right)
+    select = dict(cost_params, p1=p["p1"], p2=p["p2"], adaptive_p2=p["adaptive_p2"],
+                  subpixel=p.get("subpixel", False), lr_check=p["lr_check"],
+                  lr_threshold=p.get("lr_threshold", 1.0))
+    checked = fused.ad_census_sgm_select(s.left, s.right, s.max_disp, **select)
+    speckled = ref_disp.remove_speckles(checked, max_size=p["speckles"]) if p["speckles"] else checked
     filled = fill_holes(speckled)
-    final = ref_disp.weighted_median(filled, left, mask=np.isnan(speckled))
+    radius = p.get("median_radius", 9)
+    final = ref_disp.weighted_median(filled, left, mask=np.isnan(speckled), radius=radius)
     whole = se.match(s.left, s.right, s.max_disp, cost=BEST_CLASSICAL["cost"],
-                     method=BEST_CLASSICAL["method"], **p)
+                     method=BEST_CLASSICAL["method"], cost_params=cost_params or None, **p)
     if not np.array_equal(final, whole, equal_nan=True):
         raise RuntimeError("the stages timed here no longer add up to se.match's pipeline: "
                            "update pipeline_stages")
     stages = [
         ("check and convert the pair", lambda: check_pair(s.left, s.right)),
-        ("ad-census + sgm + wta, both views", lambda: fused.ad_census_sgm(s.left, s.right, s.max_disp,
-                                                                           **sgm_params)),
-        ("left-right check", lambda: ref_disp.lr_check(disp, disp_right)),
+        ("ad-census + sgm + select (fused)", lambda: fused.ad_census_sgm_select(s.left, s.right, s.max_disp,
+                                                                                 **select)),
         ("speckles", lambda: ref_disp.remove_speckles(checked, max_size=p["speckles"])),
         ("fill holes", lambda: fill_holes(speckled)),
-        ("weighted median of the filled", lambda: ref_disp.weighted_median(filled, left,
+        ("weighted median of the filled", lambda: ref_disp.weighted_median(filled, left, radius=radius,
                                                                            mask=np.isnan(speckled))),
     ]
     return [(name, median_seconds(fn, rep)) for name, fn in stages]

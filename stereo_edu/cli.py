@@ -8,6 +8,7 @@ exits 1 when some could not be scored (each named on stderr).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -20,7 +21,8 @@ from . import __version__
 from .data.io import _atomic_write, read_calib, read_pair, write_kitti_disp, write_pfm, write_ply
 from .data.samples import dataset_pairs, load_sample, sample_files, sample_names
 from .metrics import evaluate
-from .pipeline import BEST_CLASSICAL, match
+from .pipeline import PRESETS, match
+from .ref.disparity import SUBPIXEL_FITS
 from .registry import check_method, costs, get_cost, get_matcher, methods
 
 OUTPUT_SUFFIXES = (".pfm", ".png", ".npy")
@@ -139,7 +141,8 @@ def _parse_param(text: str) -> tuple[str, object]:
 
 #: ``se.match`` arguments that have flags of their own: ``-p`` may not set them.
 _RESERVED = {"method": "--method", "cost": "--cost", "subpixel": "--subpixel", "lr_check": "--lr-check",
-             "speckles": "--speckles", "fill": "--fill", "fuse": "--no-fuse", "max_disp": "--max-disp",
+             "lr_threshold": "--lr-threshold", "speckles": "--speckles", "fill": "--fill",
+             "median_radius": "--median-radius", "fuse": "--no-fuse", "max_disp": "--max-disp",
              "checkpoint": "--checkpoint", "left": "the LEFT argument", "right": "the RIGHT argument",
              "cost_params": "se.match(..., cost_params=...) from Python (the command takes the "
                             "cost's defaults)"}
@@ -154,13 +157,16 @@ def _match_options(args) -> dict:
     if args.checkpoint is not None:
         params["checkpoint"] = args.checkpoint
     fuse = {} if args.fuse else {"fuse": False}              # learned matchers take no fuse
-    return dict(method=args.method, cost=args.cost, subpixel=args.subpixel, lr_check=args.lr_check,
-                speckles=args.speckles, fill=args.fill, **fuse, **params)
+    refine = {k: v for k, v in (("lr_threshold", args.lr_threshold), ("median_radius", args.median_radius))
+              if v is not None}                      # matchers' presets keep their own otherwise
+    return dict(method=args.method, cost=args.cost, subpixel=args.subpixel or False, lr_check=args.lr_check,
+                speckles=args.speckles, fill=args.fill, **refine, **fuse, **params)
 
 
 #: The cost each matcher computes for itself (the others: "learned").
 _MATCHER_COSTS = {"census+two-stream": "census", "ad-census+two-stream": "ad-census",
-                  "best-classical": BEST_CLASSICAL["cost"], "best-learned": "census", "opencv-sgbm": "opencv"}
+                  "best-learned": "census", "opencv-sgbm": "opencv",
+                  **{name: preset["cost"] for name, preset in PRESETS.items()}}
 
 
 def _cost_name(args) -> str:
@@ -190,6 +196,8 @@ def cmd_eval(args) -> int:
     for name, load in pairs:
         try:
             sample = load()
+            if args.max_disp is not None:
+                sample = dataclasses.replace(sample, max_disp=args.max_disp)
             t = time.perf_counter()
             disp = match(sample.left, sample.right, sample.max_disp, **options)
             seconds = time.perf_counter() - t
@@ -272,7 +280,7 @@ def cmd_demo(args) -> int:
     if CENSUS_CHECKPOINT.is_file():
         runs["census+two-stream (learned)"] = lambda: match(s.left, s.right, s.max_disp,
                                                             method="census+two-stream")
-    best = BEST_CLASSICAL
+    best = PRESETS["best-classical"]
     runs["best classical"] = lambda: match(s.left, s.right, s.max_disp, method="best-classical")
     if CENSUS_CHECKPOINT.is_file():
         runs["best learned"] = lambda: match(s.left, s.right, s.max_disp, method="best-learned")
@@ -288,9 +296,9 @@ def cmd_demo(args) -> int:
         rows.append([name] + [f"{m[k]:.2f}" for k in ("bad1", "bad2", "bad3", "epe", "d1", "density")]
                     + [f"{seconds:.2f}"])
     print(_table(["method", "bad1 %", "bad2 %", "bad3 %", "EPE px", "D1 %", "density %", "seconds"], rows))
-    options = ", ".join(f"{k}={v}" for k, v in best["params"].items())
+    options = ", ".join(f"{k}={v}" for k, v in {**best["cost_params"], **best["params"]}.items())
     print(f"best classical = cost {best['cost']}, method {best['method']}, {options}; "
-          "best learned = census+two-stream, then the same lr_check, speckles and fill; "
+          "best learned = census+two-stream, then lr_check, speckles=100 and fill; "
           "opencv-sgbm: StereoSGBM 3-way, block 5, with and without the same hole filling")
     from .viz import plot_panel
 
@@ -444,17 +452,23 @@ def cmd_list(args) -> int:
 def _add_match_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", default="box",
                    help="an aggregation method, a learned network (two-stream, census+two-stream, "
-                        "ad-census+two-stream), a pipeline (best-classical, best-learned) or a "
+                        f"ad-census+two-stream), a pipeline ({', '.join(PRESETS)}, best-learned) or a "
                         "baseline (opencv-sgbm); stereo-edu list names them; default box")
     p.add_argument("--cost", help="matching cost of a classical method (stereo-edu list); default ad")
     p.add_argument("--checkpoint", help="trained network for --method two-stream or census+two-stream "
                                         "(default: the shipped one in data/checkpoints)")
     p.add_argument("-p", "--param", type=_parse_param, action="append", default=[], metavar="KEY=VALUE",
                    help="an option of the method, e.g. -p radius=8 (repeatable)")
-    p.add_argument("--subpixel", action="store_true", help="parabola subpixel refinement")
+    p.add_argument("--subpixel", nargs="?", const="parabola", choices=SUBPIXEL_FITS, metavar="FIT",
+                   help="subpixel refinement by a curve through three costs: parabola (the default "
+                        "without FIT) or equiangular")
     p.add_argument("--lr-check", action="store_true", help="drop pixels failing the left-right check")
+    p.add_argument("--lr-threshold", type=float, metavar="PX",
+                   help="the largest left-right disagreement kept, in pixels (default 1)")
     p.add_argument("--speckles", type=int, default=0, metavar="N", help="drop patches of <= N pixels")
     p.add_argument("--fill", action="store_true", help="fill holes (background interpolation + median)")
+    p.add_argument("--median-radius", type=int, metavar="R",
+                   help="radius of the weighted median after filling (default 9)")
     p.add_argument("--no-fuse", dest="fuse", action="store_false",
                    help="run ad-census + sgm stage by stage, not as the fused compiled pass")
 
@@ -481,6 +495,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("source", help="a sample name (stereo-edu list), a MiddEval3 scene folder, a folder of "
                                   "scenes (MiddEval3/trainingQ) or a KITTI training folder; exit status 1 "
                                   "when some pairs of a folder could not be scored")
+    e.add_argument("--max-disp", type=int,
+                   help="disparities 0 .. D-1 searched on every pair (default: each pair's own)")
     _add_match_flags(e)
     e.add_argument("--json", action="store_true", help="print the metrics as JSON (mean and per pair)")
     e.add_argument("--csv", action="store_true", help="print one CSV row per pair and the mean")

@@ -15,7 +15,7 @@ import inspect
 import numpy as np
 
 from . import memory, registry
-from ._checks import check_cost_images, check_int, check_max_disp, check_pair
+from ._checks import check_cost_images, check_int, check_max_disp, check_number, check_pair
 from .ref import aggregate as ref_aggregate
 from .ref import cost as ref_cost
 from .ref import disparity as ref_disparity
@@ -35,34 +35,71 @@ def _no_aggregation(cost, left, right):
     return cost
 
 
-for _name in ("box", "bilateral", "cross", "guided", "sgm"):
-    registry.register_aggregation(_name)(getattr(ref_aggregate, _name))
+for _name, _fn in [("box", ref_aggregate.box), ("bilateral", ref_aggregate.bilateral),
+                   ("cross", ref_aggregate.cross), ("guided", ref_aggregate.guided),
+                   ("sgm", ref_aggregate.sgm), ("cross-sgm", ref_aggregate.cross_sgm)]:
+    registry.register_aggregation(_name)(_fn)
 
-#: The most accurate classical pipeline on the Motorcycle pair (chapter 02; bench/classical.py).
-BEST_CLASSICAL = {
-    "cost": "ad-census",
-    "method": "sgm",
-    "params": {"p1": 0.2, "p2": 10.0, "adaptive_p2": True, "lr_check": True, "speckles": 100, "fill": True},
+#: Named settings of the classical pipeline, each a method of the registry, chosen by
+#: ``python bench/tune_classical.py`` on the training pool ``../shared/real-train`` (ETH3D,
+#: Middlebury 2014, KITTI), never on the evaluation pairs; ``data/presets/tune_classical.json``
+#: holds that search, its split and its held-back scores (chapter 02 reads them).
+PRESETS = {
+    "best-classical": {
+        "cost": "ad-census", "method": "sgm",
+        "cost_params": {"radius": 3, "lambda_census": 0.15, "lambda_ad": 0.5},
+        "params": {"p1": 0.819, "p2": 7.8312, "adaptive_p2": True, "subpixel": "equiangular",
+                   "lr_threshold": 2.0, "speckles": 100, "median_radius": 9, "lr_check": True,
+                   "fill": True},
+    },
+    "best-classical:accurate": {
+        "cost": "ad-census", "method": "cross-sgm",
+        "cost_params": {"radius": 3, "lambda_census": 0.3, "lambda_ad": 1.0},
+        "params": {"tau": 0.07843, "arm": 25, "p1": 0.4327, "p2": 13.1893, "adaptive_p2": True,
+                   "subpixel": "parabola", "lr_threshold": 3.0, "speckles": 400, "median_radius": 9,
+                   "lr_check": True, "fill": True},
+    },
+    "best-classical:eth3d": {
+        "cost": "ad-census", "method": "cross-sgm",
+        "cost_params": {"radius": 3, "lambda_census": 0.3, "lambda_ad": 1.0},
+        "params": {"tau": 0.07843, "arm": 25, "p1": 0.4327, "p2": 13.1893, "adaptive_p2": False,
+                   "subpixel": "parabola", "lr_threshold": 3.0, "speckles": 400, "median_radius": 9,
+                   "lr_check": True, "fill": True},
+    },
+    "best-classical:middlebury": {
+        "cost": "ad-census", "method": "cross-sgm",
+        "cost_params": {"radius": 4, "lambda_census": 0.15, "lambda_ad": 1.0},
+        "params": {"tau": 0.03922, "arm": 17, "p1": 0.0775, "p2": 0.2097, "adaptive_p2": True,
+                   "subpixel": "equiangular", "lr_threshold": 1.0, "speckles": 100, "median_radius": 9,
+                   "lr_check": True, "fill": True},
+    },
 }
+#: The robust default: ``se.match(..., method="best-classical")``.
+BEST_CLASSICAL = PRESETS["best-classical"]
 
 
-@registry.register_matcher("best-classical")
-def best_classical(left, right, max_disp: int) -> np.ndarray:
-    """The :data:`BEST_CLASSICAL` preset as one method: ``se.match(..., method="best-classical")``.
+def _preset_matcher(name: str):
+    preset = PRESETS[name]
 
-    AD-Census, SGM with a P2 that adapts to the image gradient, the left-right check, speckle
-    removal and hole filling: dense.  ``stereo-edu eval FOLDER --method best-classical`` scores it.
-    """
-    return match(left, right, max_disp, cost=BEST_CLASSICAL["cost"], method=BEST_CLASSICAL["method"],
-                 **BEST_CLASSICAL["params"])
+    def run(left, right, max_disp: int) -> np.ndarray:
+        return match(left, right, max_disp, cost=preset["cost"], method=preset["method"],
+                     cost_params=preset["cost_params"] or None, **preset["params"])
+
+    run.__name__ = run.__qualname__ = name.replace("-", "_").replace(":", "_")
+    run.__doc__ = (f"The ``{name}`` preset of :data:`PRESETS` as one method: "
+                   f"``se.match(..., method={name!r})``.")
+    run.lr_checked = preset["params"].get("lr_check", False)    # se.match refuses a second check
+    run.is_preset = True
+    return run
 
 
-best_classical.lr_checked = True            # se.match refuses a second check around it
+for _name in PRESETS:
+    registry.register_matcher(_name)(_preset_matcher(_name))
 
-#: :data:`BEST_CLASSICAL` with the learned windows of the census cost (``census+two-stream``,
-#: :mod:`stereo_edu.learned`) in place of its AD-Census + SGM: the same refinements after them.
-BEST_LEARNED = {"method": "census+two-stream",
-                "params": {k: BEST_CLASSICAL["params"][k] for k in ("lr_check", "speckles", "fill")}}
+#: The learned windows of the census cost (``census+two-stream``, :mod:`stereo_edu.learned`) with
+#: the refinements of the hand-tuned best-classical that chapter 05 put them in: the left-right
+#: check, speckles of 100 pixels and filling.
+BEST_LEARNED = {"method": "census+two-stream", "params": {"lr_check": True, "speckles": 100, "fill": True}}
 
 
 @registry.register_matcher("best-learned")
@@ -145,9 +182,10 @@ def aggregate(cost, left, right=None, *, method: str = "box", **params) -> np.nd
     return fn(cost, left, right, **params)
 
 
-def match(left, right, max_disp: int, *, method: str = "box", cost: str | None = None, subpixel: bool = False,
-          lr_check: bool = False, speckles: int = 0, fill: bool = False, cost_params: dict | None = None,
-          fuse: bool = True, **params) -> np.ndarray:
+def match(left, right, max_disp: int, *, method: str = "box", cost: str | None = None,
+          subpixel: bool | str = False, lr_check: bool = False, lr_threshold: float = 1.0, speckles: int = 0,
+          fill: bool = False, median_radius: int = 9, cost_params: dict | None = None, fuse: bool = True,
+          **params) -> np.ndarray:
     """Disparity map of a rectified pair.
 
     Parameters
@@ -164,21 +202,27 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
     cost : str, optional
         Cost name from :func:`stereo_edu.costs` for the classical methods; ``"ad"`` by
         default.  Learned methods compute their own and take none.
-    subpixel : bool
-        Refine winner-take-all by a parabola through the costs at ``d - 1, d, d + 1``.
+    subpixel : bool or {"parabola", "equiangular"}
+        Refine winner-take-all by a curve through the costs at ``d - 1, d, d + 1``
+        (:func:`stereo_edu.ref.disparity.subpixel`); True is the parabola.
     lr_check : bool
-        Drop pixels whose right-view disparity disagrees by > 1 px: from the same volume for
-        an aggregation, from a second run on the mirrored, swapped pair for a matcher.
+        Drop pixels whose right-view disparity disagrees by more than ``lr_threshold``: from
+        the same volume for an aggregation, from a second run on the mirrored, swapped pair
+        for a matcher.
+    lr_threshold : float
+        The largest disagreement the left-right check keeps, in pixels (1 by default).
     speckles : int
         Drop connected patches of at most this many pixels (0: keep all).
     fill : bool
         Fill pixels without estimate by background interpolation (KITTI devkit), then a
         weighted median over the filled pixels.
+    median_radius : int
+        The radius of that weighted median's window.
     cost_params : dict, optional
         Options of the cost.
     fuse : bool
         Where one compiled pass computes what the stages would (cost ``"ad-census"``,
-        method ``"sgm"``, uint8 images, no ``subpixel``, Numba installed), run it:
+        method ``"sgm"``, uint8 images, Numba installed), run it:
         :func:`stereo_edu.ref.fused.ad_census_sgm`, several times faster, with the
         same disparities but where two hypotheses tie to float32 rounding.  False
         runs the stages one by one, as the chapters show them.
@@ -205,19 +249,24 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
            [2., 2., 2., 2., 2., 2., 2., 2., 2., 2., 2.]], dtype=float32)
     """
     registry.check_method(method)             # fail on a bad name before any work
-    for flag, value in (("fuse", fuse), ("subpixel", subpixel), ("lr_check", lr_check), ("fill", fill)):
+    for flag, value in (("fuse", fuse), ("lr_check", lr_check), ("fill", fill)):
         if not isinstance(value, bool | np.bool_):
             raise ValueError(f"{flag} must be True or False, got {value!r}")
+    fit = ref_disparity.subpixel_fit(subpixel)
     speckles = check_int("speckles", speckles, 0, 2**31 - 1,
                          "a patch size in pixels >= 0 (0: keep every patch)")
+    lr_threshold = check_number("lr_threshold", lr_threshold, 0, lo_open=False, hint=" (pixels)")
+    median_radius = check_int("median_radius", median_radius, 0, 2**15, "a window radius in pixels >= 0")
     raw = (left, right)
     left, right = check_pair(left, right)     # convert once; later checks are cheap on float32
     matcher = registry.get_matcher(method)
-    fusable = matcher is None and fuse and _fusable(raw, cost, method, subpixel, cost_params or {}, params)
-    _check_memory("fused" if fusable else method, left.shape[:2], check_max_disp(max_disp, left.shape[1]))
+    fusable = matcher is None and fuse and _fusable(raw, cost, method, cost_params or {}, params)
+    max_disp = check_max_disp(max_disp, left.shape[1])
+    if not getattr(matcher, "is_preset", False):           # a preset's own match checks its method
+        _check_memory("fused" if fusable else method, left.shape[:2], max_disp)
     if matcher is not None:
         given = [name for name, v in [("cost", cost), ("cost_params", cost_params),
-                                      ("subpixel", subpixel)] if v]
+                                      ("subpixel", fit)] if v]
         if given:
             raise ValueError(f"method {method!r} computes its own cost volume, so {', '.join(given)} "
                              "does not apply (lr_check, speckles and fill do)")
@@ -226,16 +275,16 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
         registry.check_params(matcher, "method", method, params, skip=3)
         disp = matcher(*raw, max_disp, **params)    # as given: best-classical's fused pass wants uint8
         if lr_check:
-            disp = ref_disparity.lr_check(disp, _right_view(matcher, raw, max_disp, params))
+            disp = ref_disparity.lr_check(disp, _right_view(matcher, raw, max_disp, params),
+                                          threshold=lr_threshold)
     elif fusable:
-        disp, disp_right = fused.ad_census_sgm(*raw, max_disp, **(cost_params or {}), **params)
-        if lr_check:
-            disp = ref_disparity.lr_check(disp, disp_right)
+        disp = fused.ad_census_sgm_select(*raw, max_disp, subpixel=fit, lr_check=lr_check,
+                                          lr_threshold=lr_threshold, **(cost_params or {}), **params)
     else:
         volume = cost_volume(left, right, max_disp, cost=cost or "ad", **(cost_params or {}))
         volume = aggregate(volume, left, right, method=method, **params)
-        disp = select(volume, subpixel=subpixel, lr_check=lr_check)
-    return refine(disp, left, speckles=speckles, fill=fill)
+        disp = select(volume, subpixel=fit or False, lr_check=lr_check, lr_threshold=lr_threshold)
+    return refine(disp, left, speckles=speckles, fill=fill, median_radius=median_radius)
 
 
 def _right_view(matcher, raw, max_disp: int, params: dict) -> np.ndarray:
@@ -275,28 +324,32 @@ _FUSED_COST = _keywords(fused.ad_census_sgm) & _keywords(ref_cost.ad_census)
 _FUSED_SGM = _keywords(fused.ad_census_sgm) & _keywords(ref_aggregate.sgm)
 
 
-def _fusable(raw, cost, method, subpixel, cost_params, params) -> bool:
+def _fusable(raw, cost, method, cost_params, params) -> bool:
     """Whether :func:`stereo_edu.ref.fused.ad_census_sgm` gives what the stages would (else they run,
     and report any bad option)."""
-    return (cost == "ad-census" and method == "sgm" and not subpixel and numba_available()
+    return (cost == "ad-census" and method == "sgm" and numba_available()
             and all(getattr(image, "dtype", None) == np.uint8 for image in raw)
             and set(cost_params) <= _FUSED_COST and set(params) <= _FUSED_SGM)
 
 
-def select(volume: np.ndarray, *, subpixel: bool = False, lr_check: bool = False) -> np.ndarray:
-    """Winner-take-all on an aggregated volume, with the volume-based refinements of :func:`match`."""
+def select(volume: np.ndarray, *, subpixel: bool | str = False, lr_check: bool = False,
+           lr_threshold: float = 1.0) -> np.ndarray:
+    """Winner-take-all on an aggregated volume, with the volume-based refinements of :func:`match`.
+
+    The left-right check compares the integer winners of both views (the right view's are
+    integers), and the subpixel offset is added after it to the pixels it keeps.
+    """
+    fit = ref_disparity.subpixel_fit(subpixel)
     if lr_check:
         disp, disp_right = ref_disparity.wta_both_views(volume)      # one pass over the volume
+        disp = ref_disparity.lr_check(disp, disp_right, threshold=lr_threshold)
     else:
         disp = ref_disparity.wta(volume)
-    if subpixel:
-        disp = ref_disparity.subpixel(volume, disp)
-    if lr_check:
-        disp = ref_disparity.lr_check(disp, disp_right)
-    return disp
+    return ref_disparity.subpixel(volume, disp, fit=fit) if fit else disp
 
 
-def refine(disp: np.ndarray, left: np.ndarray, *, speckles: int = 0, fill: bool = False) -> np.ndarray:
+def refine(disp: np.ndarray, left: np.ndarray, *, speckles: int = 0, fill: bool = False,
+           median_radius: int = 9) -> np.ndarray:
     """The map-based refinements of :func:`match`: speckle removal, then hole filling."""
     if speckles:
         disp = ref_disparity.remove_speckles(disp, max_size=speckles)
@@ -304,5 +357,5 @@ def refine(disp: np.ndarray, left: np.ndarray, *, speckles: int = 0, fill: bool 
         holes = np.isnan(disp)
         if holes.any():
             disp = ref_disparity.fill_holes(disp)
-            disp = ref_disparity.weighted_median(disp, left, mask=holes)
+            disp = ref_disparity.weighted_median(disp, left, mask=holes, radius=median_radius)
     return disp.astype(np.float32, copy=False)

@@ -203,14 +203,13 @@ def test_ad_census_two_stream_runs_only_ad_census_checkpoints(tmp_path, pair):
 
 
 def test_best_learned_is_the_census_windows_with_the_best_pipelines_refinements(census_checkpoint, pair):
-    from stereo_edu.pipeline import BEST_CLASSICAL, BEST_LEARNED
+    from stereo_edu.pipeline import BEST_LEARNED
 
     path = census_checkpoint[0]
-    assert BEST_LEARNED["params"] == {"lr_check": True, "speckles": BEST_CLASSICAL["params"]["speckles"],
-                                      "fill": True}
+    assert BEST_LEARNED["params"] == {"lr_check": True, "speckles": 100, "fill": True}
     best = se.match(*pair, 16, method="best-learned", checkpoint=path)
     want = se.match(*pair, 16, method="census+two-stream", checkpoint=path, lr_check=True,
-                    speckles=BEST_CLASSICAL["params"]["speckles"], fill=True)
+                    speckles=100, fill=True)
     np.testing.assert_array_equal(best, want)
     assert np.isfinite(best).all()
     with pytest.raises(ValueError, match="'best-learned' runs its own left-right check"):

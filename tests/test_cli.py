@@ -147,6 +147,35 @@ def test_eval_over_a_folder(tmp_path, capsys):
     assert lines[-1].startswith("wta,ad,mean,")
 
 
+def test_eval_max_disp_and_the_refinement_flags(tmp_path, capsys):
+    """--max-disp replaces every pair's own range; --subpixel FIT, --lr-threshold and
+    --median-radius reach se.match."""
+    from tests.test_samples import _write_scene
+
+    rng = np.random.default_rng(2)
+    (tmp_path / "ds").mkdir()
+    _write_scene(tmp_path / "ds" / "A", rng, H=12, W=80)
+    argv = ["eval", str(tmp_path / "ds"), "--method", "sgm", "--cost", "ad-census", "--max-disp", "24",
+            "--subpixel", "equiangular", "--lr-check", "--lr-threshold", "2", "--fill",
+            "--median-radius", "3", "--json"]
+    assert main(argv) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["max_disp"] == 24
+    s = se.load_sample(tmp_path / "ds" / "A")
+    want = se.evaluate(se.match(s.left, s.right, 24, method="sgm", cost="ad-census", subpixel="equiangular",
+                                lr_check=True, lr_threshold=2.0, fill=True, median_radius=3),
+                       s.disp_gt, valid=s.valid, nonocc=s.nonocc)
+    for k, v in want.items():
+        assert got[k] == pytest.approx(v)
+    assert main(["eval", str(tmp_path / "ds"), "--method", "wta", "--subpixel", "--json"]) == 0
+    capsys.readouterr()
+    assert main(["eval", str(tmp_path / "ds"), "--subpixel", "cubic"]) == 2
+    assert "argument --subpixel: invalid choice: 'cubic'" in capsys.readouterr().err
+    assert main(["match", "motorcycle", "-p", "lr_threshold=2", "-o", str(tmp_path / "x.pfm")]) == 2
+    assert "lr_threshold is not an option of the method; use --lr-threshold" in capsys.readouterr().err
+    assert not (tmp_path / "x.pfm").exists()
+
+
 def test_eval_over_a_folder_reports_each_broken_scene_beside_the_others(tmp_path, capsys):
     """A corrupt image and a scene without any ground truth do not lose the scores of the good scenes."""
     from stereo_edu.data.io import write_pfm
@@ -197,7 +226,7 @@ def test_eval_puts_the_baselines_beside_any_method(method, cost, capsys):
     else:
         want = se.match(*small, 16, method=method)
         preset = se.match(*small, 16, cost=BEST_CLASSICAL["cost"], method=BEST_CLASSICAL["method"],
-                          **BEST_CLASSICAL["params"])
+                          cost_params=BEST_CLASSICAL["cost_params"], **BEST_CLASSICAL["params"])
         np.testing.assert_array_equal(want, preset)
     assert main(["eval", "motorcycle", "--method", method, *(["--fill"] if method == "opencv-sgbm" else []),
                  "--csv"]) == 0

@@ -103,12 +103,33 @@ def test_names_of_the_wrong_type_are_named(kw, match):
         se.match(*pair, 4, **kw)
 
 
-@pytest.mark.parametrize("flag", ["subpixel", "lr_check", "fill", "fuse"])
+@pytest.mark.parametrize("flag", ["lr_check", "fill", "fuse"])
 @pytest.mark.parametrize("value", ["no", "false", 1, None])
 def test_switches_must_be_booleans(flag, value):
     pair = [np.zeros((8, 16), np.uint8)] * 2
     with pytest.raises(ValueError, match=f"{flag} must be True or False, got {value!r}"):
         se.match(*pair, 4, **{flag: value})
+
+
+@pytest.mark.parametrize("value", ["no", "Parabola", 1, None])
+def test_subpixel_is_a_switch_or_a_fit(value):
+    pair = [np.zeros((8, 16), np.uint8)] * 2
+    with pytest.raises(ValueError, match=f"subpixel must be True, False or one of 'parabola', 'equiangular', "
+                                         f"got {value!r}"):
+        se.match(*pair, 4, subpixel=value)
+
+
+@pytest.mark.parametrize("fit", [True, "parabola", "equiangular"])
+def test_subpixel_after_the_check_keeps_the_checked_pixels(rng, fit):
+    """The left-right check runs on the integer winners; the subpixel offset only moves the kept ones."""
+    right = rng.integers(0, 256, (16, 40, 3), dtype=np.uint8)
+    left = np.roll(right, 3, axis=1)
+    left[5:10, 12:20] = rng.integers(0, 256, (5, 8, 3))
+    for method in ("box", "sgm"):
+        integer = se.match(left, right, 8, method=method, lr_check=True)
+        refined = se.match(left, right, 8, method=method, lr_check=True, subpixel=fit)
+        np.testing.assert_array_equal(np.isnan(refined), np.isnan(integer))
+        assert np.nanmax(np.abs(refined - integer)) <= 0.5
 
 
 @pytest.mark.parametrize("speckles", [-5, 2.5, "100", True])
