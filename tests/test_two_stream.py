@@ -184,6 +184,44 @@ def test_gradcheck_proposal_stream():
     assert torch.autograd.gradcheck(net, (cost,))
 
 
+def test_gradcheck_proposal_stream_weights():
+    """The composed filter and the bias field carry the gradient back to all four layers."""
+    net = _randomise(nts.ProposalStream(2)).double()
+    cost = torch.randn(1, 4, 5, 6, dtype=torch.float64)
+    names = [name for name, _ in net.named_parameters()]
+
+    def proposals(*params):
+        return torch.func.functional_call(net, dict(zip(names, params, strict=True)), (cost,))
+
+    params = tuple(p.detach().clone().requires_grad_() for p in net.parameters())
+    assert torch.autograd.gradcheck(proposals, params)
+
+
+@pytest.mark.parametrize("shape", [(2, 6, 5, 7), (1, 1, 1, 1), (1, 3, 1, 8), (1, 2, 9, 1)])
+def test_proposal_stream_composed_equals_its_layers(shape):
+    """forward (one 3x3x3 filter per proposal and the bias field) is the four layers in a row,
+    borders included, and so are the gradients."""
+    net = _randomise(nts.ProposalStream(3)).double()
+    cost = torch.randn(*shape, dtype=torch.float64, requires_grad=True)
+    fast, slow = net(cost), net.layers(cost)
+    torch.testing.assert_close(fast, slow, **TIGHT)
+    weight = torch.randn_like(fast)
+    grads = [torch.autograd.grad((out * weight).sum(), (cost, *net.parameters())) for out in (fast, slow)]
+    for a, b in zip(*grads, strict=True):
+        torch.testing.assert_close(a, b, **TIGHT)
+
+
+def test_proposal_stream_of_zero_cost_is_its_biases_cut_at_the_border():
+    net = _randomise(nts.ProposalStream(2)).double()
+    P = net(torch.zeros(1, 3, 5, 6, dtype=torch.float64))[0]               # (G, D, H, W)
+    torch.testing.assert_close(P, net.layers(torch.zeros(1, 3, 5, 6, dtype=torch.float64))[0], **TIGHT)
+    torch.testing.assert_close(P, P[:, :1].expand_as(P), **TIGHT)           # the same at every d
+    weight, bias = net.kernel()
+    inside = bias + weight[:, 3].sum(dim=(1, 2))                            # every tap on the ones
+    torch.testing.assert_close(P[:, 0, 2, 3], inside, **TIGHT)
+    assert not torch.allclose(P[:, 0, 0, 0], P[:, 0, 2, 3])                # the border differs
+
+
 def test_gradcheck_guidance_stream():
     net = _randomise(nts.GuidanceStream(3, 3)).double()
     image = torch.rand(1, 3, 5, 6, dtype=torch.float64, requires_grad=True)

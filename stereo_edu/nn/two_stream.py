@@ -49,11 +49,18 @@ class ProposalStream(nn.Module):
     norm or ReLU between them.  Algorithm 1 and Eq. (4) of the paper describe each
     step as a convolution of the cost, so each proposal is a learned linear
     aggregation filter of ``C0``, separable along D, H and W; the nonlinearity
-    of the stream is the max selection of the fusion (:func:`fuse`).  Leaving
-    batch norm out also keeps this full-resolution, G-channel stream cheap: it
-    is memory-bound, and forward + backward on a (4, 1, 64, 128, 256) cost takes
-    8.2 s with BN in NCDHW against 2.6 s without BN in channels_last_3d
-    (``ANCHORS.md``, 2 CPU cores).
+    of the stream is the max selection of the fusion (:func:`fuse`); there is
+    no batch norm.
+
+    Being linear, the four layers compose into one 2-D convolution over
+    (h, w) (:meth:`kernel`), and that is how :meth:`forward` computes them: its
+    input channels are the cost at ``d - 1, d, d + 1``, and the biases, which
+    the zero padding trims at the border, come from the same filter applied to
+    an image of ones.  The
+    numbers are those of the four layers run one after the other
+    (:meth:`layers`; the NumPy twin does the same), to rounding; a CPU computes
+    them several times faster, because the stream's G-channel volumes are made
+    once instead of four times (``bench/train.py``).
 
     References
     ----------
@@ -93,7 +100,21 @@ class ProposalStream(nn.Module):
         return self
 
     def forward(self, cost: torch.Tensor) -> torch.Tensor:
-        # cost: (B, D, H, W) -> proposals (B, G, D, H, W), a channels-last view (G is the fastest axis)
+        # cost: (B, D, H, W) -> proposals (B, G, D, H, W), a view of a (B, D, H, W, G) tensor
+        check_cost(cost)
+        B, D, H, W = cost.shape
+        x = torch.nn.functional.pad(cost, (0, 0, 0, 0, 1, 1))                 # (B, D + 2, H, W)
+        taps = torch.stack([x[:, :D], x[:, 1:D + 1], x[:, 2:]], dim=-1)     # (B, D, H, W, 3): d - 1, d, d + 1
+        taps = taps.view(B * D, H, W, 3).permute(0, 3, 1, 2)                # (B D, 3, H, W), channels last
+        weight, bias = (t.to(cost.dtype) for t in self.kernel())
+        out = torch.nn.functional.conv2d(taps, weight[:, :3], padding=1)   # (B D, G, H, W)
+        ones = cost.new_ones(1, 1, H, W)                                    # the biases, the same at every d
+        biases = torch.nn.functional.conv2d(ones, weight[:, 3:], bias, padding=1)   # (1, G, H, W)
+        return (out.view(B, D, -1, H, W) + biases).permute(0, 2, 1, 3, 4)   # (B, G, D, H, W)
+
+    def layers(self, cost: torch.Tensor) -> torch.Tensor:
+        """The same proposals as :meth:`forward`, by the four layers one after another, as
+        Algorithm 1 writes them: the slower way, kept to read beside the paper and to test against."""
         check_cost(cost)
         x = cost[..., None]                                              # (B, D, H, W, 1)
         x = _axis_conv(x, self.conv_d.weight[:, :, :, 0, 0], self.conv_d.bias, axis=1)
@@ -101,6 +122,27 @@ class ProposalStream(nn.Module):
         x = _axis_conv(x, self.conv_w.weight[:, :, 0, 0, :], self.conv_w.bias, axis=3)
         x = _matmul_channels(x, self.conv_g.weight[:, :, 0, 0, 0].t(), self.conv_g.bias)
         return x.permute(0, 4, 1, 2, 3)                                  # (B, G, D, H, W)
+
+    def kernel(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The four layers as one 2-D convolution over (h, w): ``(weight (G, 4, 3, 3), bias (G,))``.
+
+        Input channels 0-2 are the cost at ``d - 1, d, d + 1``: the weights composed,
+        ``sum wg[g, c] ww[c, b, x] wh[b, a, y] wd[a, k]``, one 3x3x3 filter per proposal.
+        Channel 3 applies to an image of ones (zero outside, as the padding is): through it pass
+        ``conv_d``'s and ``conv_h``'s biases, which the later layers' zero padding cuts off
+        within one pixel of the border; ``conv_w``'s and ``conv_g``'s reach every pixel
+        whole, and are the bias.
+        """
+        wd, bd = self.conv_d.weight[:, 0, :, 0, 0], self.conv_d.bias         # (G, 3): [a, k]
+        wh, bh = self.conv_h.weight[:, :, 0, :, 0], self.conv_h.bias         # [b, a, y]
+        ww, bw = self.conv_w.weight[:, :, 0, 0, :], self.conv_w.bias         # [c, b, x]
+        wg, bg = self.conv_g.weight[:, :, 0, 0, 0], self.conv_g.bias         # [o, c]
+        gw = torch.einsum("oc,cbx->obx", wg, ww)                             # conv_g after conv_w
+        cost = torch.einsum("obx,bay,ak->okyx", gw, wh, wd)                   # (G, 3, 3, 3)
+        ones = torch.einsum("obx,bay,a->oyx", gw, wh, bd)                     # conv_d's bias, cut twice
+        row = torch.einsum("obx,b->ox", gw, bh)                               # conv_h's, cut along w only
+        ones = ones + torch.stack([torch.zeros_like(row), row, torch.zeros_like(row)], dim=1)
+        return torch.cat([cost, ones[:, None]], dim=1), bg + wg @ bw
 
 
 def _matmul_channels(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
@@ -114,8 +156,6 @@ def _axis_conv(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, axis: 
 
     The same numbers as ``Conv3d`` with a 3x1x1, 1x3x1 or 1x1x3 kernel (``weight (Cout, Cin, 3)``),
     computed as one matrix product of the three shifted copies stacked on the channel axis.
-    With the few channels of this stream Conv3d is memory-bound and slow on a CPU; this way
-    forward + backward of the whole stream runs about 3x faster (bench/train.py).
     """
     n = x.shape[axis]
     padded = torch.nn.functional.pad(x, [0, 0] + [0, 0] * (3 - axis) + [1, 1])
@@ -250,11 +290,8 @@ def fuse(proposals: torch.Tensor, guidance: torch.Tensor, fusion: str = "max") -
         got = tuple(guidance.shape) if isinstance(guidance, torch.Tensor) else type(guidance).__name__
         raise ValueError(f"guidance must be a float tensor (B, G, H, W) = ({B}, {G}, {H}, {W}) to match "
                          f"proposals, got {got}")
-    if fusion == "sum":                     # sum_g P_g G_g, one proposal at a time: on a CPU several
-        out = proposals[:, 0] * guidance[:, 0, None]            # times faster than einsum here
-        for g in range(1, G):
-            out = out + proposals[:, g] * guidance[:, g, None]
-        return out                                                           # (B, D, H, W)
+    if fusion == "sum":
+        return (proposals * guidance[:, :, None]).sum(dim=1)                # (B, D, H, W)
     return (proposals * guidance[:, :, None]).amax(dim=1)               # (B, D, H, W)
 
 
