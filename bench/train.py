@@ -1,80 +1,161 @@
-"""Speed of one training step of StereoNet, fp32 vs bf16, against a conv3d roofline measured in the same run.
+"""Speed of a training step, before and after the composed proposal stream, against conv3d in the same run.
 
-    python bench/train.py [--repeat N]
+    python bench/train.py [--repeat N] [--bf16] [--epe STEPS]
 
-A step is what ``stereo_edu.train`` does: forward, the L1 loss, backward and an Adam update, on a
-batch of one 128x256 pair at D = 64, for the paper's F = 32 with our G = 8 (the paper gives no G) and
-for the shipped F = 8, G = 4.  Its FLOPs are counted by ``torch.utils.flop_counter.FlopCounterMode`` over the
-forward and backward (convolutions and matrix products; the element-wise work is left out), and
-the roofline is the forward + backward rate of a 64 -> 64, 3x3x3 conv3d in the same precision.
+A step is :func:`stereo_edu.train.train_step` as ``stereo-edu train`` runs it: the synthetic batch
+of that step (:func:`~stereo_edu.train.batch_at`), forward, the L1 loss, backward, the finiteness
+check and the optimiser's update.  Two networks:
+
+- **the default recipe**, the shipped one (``--features 8 --proposals 4 --fusion sum --optimizer
+  adam --lr 1e-3 --schedule cosine``): batches of two 64x160 crops, D = 64;
+- **the paper's size**, F = 32 with G = 8 (the paper gives no G), one 128x256 pair, D = 64.
+
+Each is timed **before** (the proposal stream as its four layers one after another, the sum
+fusion one proposal at a time: the code before the stream was composed into one convolution)
+and **after** (the library as it is), the two alternating step by step so that the machine's
+drift falls on both alike; the ratio is the median of the paired ratios.  The FLOPs of a step
+are counted once, on the library's path, by ``torch.utils.flop_counter.FlopCounterMode``
+(convolutions and matrix products), and the rate is given as a share of the forward + backward
+rate of a 64 -> 64, 3x3x3 conv3d in float32 measured in the same run, before and after the steps.
+
+``--bf16`` adds the default recipe's step under bfloat16 autocast (``--bf16`` of ``stereo-edu train``);
+on a CPU without bfloat16 units (AVX2 only; the first line says what torch found) it is emulated.
+``--epe STEPS`` trains the default recipe STEPS steps both ways (same seed, same data) and prints
+the held-out synthetic EPE of each: the speed-up must not cost accuracy.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import statistics
+import tempfile
+import time
 
 import torch
-from _timing import median_seconds
 from deep import conv3d_rate
 from torch.utils.flop_counter import FlopCounterMode
 
-from stereo_edu.nn.disparity import disparity_loss
-from stereo_edu.nn.model import ModelConfig, StereoNet
+from stereo_edu.nn import two_stream as nts
+from stereo_edu.nn.model import StereoNet
+from stereo_edu.train import TrainConfig, batch_at, make_optimizer, train, train_step
 
-SIZE, MAX_DISP = (128, 256), 64
-CONFIGS = {"paper F=32 G=8": ModelConfig(features=32, proposals=8, max_disp=MAX_DISP),
-           "shipped F=8 G=4": ModelConfig(features=8, proposals=4, max_disp=MAX_DISP)}
-
-
-def step_fn(config: ModelConfig, bf16: bool):
-    torch.manual_seed(0)
-    net = StereoNet(config).train()
-    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
-    left, right = torch.rand(2, 1, 3, *SIZE).unbind(0)
-    gt = torch.rand(1, *SIZE) * (MAX_DISP - 1)
-    autocast = torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
-
-    def step():
-        with autocast:
-            disp = net(left, right)
-        loss = disparity_loss(disp.float(), gt, MAX_DISP)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-
-    return step, net, (left, right, gt, autocast)
+RECIPE = dict(features=8, proposals=4, fusion="sum", optimizer="adam", lr=1e-3, schedule="cosine")
+NETWORKS = {
+    "default recipe F=8 G=4, 2 x 64x160": TrainConfig(**RECIPE),
+    "paper size F=32 G=8, 1 x 128x256": TrainConfig(**{**RECIPE, "features": 32, "proposals": 8},
+                                                    batch=1, crop=(128, 256)),
+}
 
 
-def step_flops(config: ModelConfig) -> float:
-    step, *_ = step_fn(config, bf16=False)
+def _fuse_one_at_a_time(proposals, guidance, fusion="max"):
+    """The fusion as it was: the sum one proposal at a time (the max as now)."""
+    if fusion != "sum":
+        return (proposals * guidance[:, :, None]).amax(dim=1)
+    out = proposals[:, 0] * guidance[:, 0, None]
+    for g in range(1, proposals.shape[1]):
+        out = out + proposals[:, g] * guidance[:, g, None]
+    return out
+
+
+@contextlib.contextmanager
+def before():
+    """The training step as it ran before the proposal stream was composed into one convolution."""
+    forward, fuse = nts.ProposalStream.forward, nts.fuse
+    nts.ProposalStream.forward, nts.fuse = nts.ProposalStream.layers, _fuse_one_at_a_time
+    try:
+        yield
+    finally:
+        nts.ProposalStream.forward, nts.fuse = forward, fuse
+
+
+def stepper(cfg: TrainConfig, old: bool):
+    """A function that takes the next step of a fresh run of ``cfg`` (the old path if ``old``)."""
+    torch.manual_seed(cfg.seed)
+    model = StereoNet(cfg.model_config()).train()
+    optimizer = make_optimizer(cfg, model.parameters())
+    state = {"step": 0}
+
+    def step() -> float:
+        context = before() if old else contextlib.nullcontext()
+        t = time.perf_counter()
+        with context:
+            train_step(model, optimizer, cfg, state["step"], batch_at(cfg, state["step"]),
+                       torch.device("cpu"))
+        state["step"] += 1
+        return time.perf_counter() - t
+
+    return step
+
+
+def step_flops(cfg: TrainConfig) -> float:
+    step = stepper(cfg, old=False)
     counter = FlopCounterMode(display=False)
     with counter:
         step()
     return counter.get_total_flops()
 
 
+def paired(steps: dict, repeat: int) -> dict[str, list[float]]:
+    """Seconds of each stepper, taken in turn ``repeat`` times after two warm-up rounds."""
+    for _ in range(2):
+        for step in steps.values():
+            step()
+    seconds = {name: [] for name in steps}
+    for _ in range(repeat):
+        for name, step in steps.items():
+            seconds[name].append(step())
+    return seconds
+
+
+def epe_check(steps: int) -> None:
+    """Train the default recipe ``steps`` steps before and after; print the held-out EPE of each."""
+    cfg = TrainConfig(**RECIPE, steps=steps, val_every=steps, checkpoint_every=0, val_motorcycle=False)
+    for name, context in (("before", before()), ("after", contextlib.nullcontext())):
+        with tempfile.TemporaryDirectory() as out, context:
+            result = train(cfg, out, progress=False)
+        last = result["history"][-1]
+        print(f"  {name:6s}: held-out synthetic EPE {last['val_epe']:.4f} px, "
+              f"bad-2 {last['val_bad2']:.2f} %, "
+              f"{result['seconds'] / steps * 1e3:.0f} ms a step (training loss {last['loss']:.4f})",
+              flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=10, help="paired steps per network (default 10)")
+    parser.add_argument("--bf16", action="store_true", help="also the library's step under bf16 autocast")
+    parser.add_argument("--epe", type=int, metavar="STEPS", help="train the default recipe STEPS steps, both")
     args = parser.parse_args()
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; batch 1, "
-          f"{SIZE[0]}x{SIZE[1]}, D = {MAX_DISP}; median of {args.repeat} steps after a warm-up")
-    roof = {bf16: conv3d_rate(args.repeat, backward=True, channels_last=bf16, bf16=bf16)
-            for bf16 in (False, True)}
-    print(f"roofline: conv3d 64->64 forward + backward {roof[False]:.0f} GFLOP/s fp32 (NCDHW), "
-          f"{roof[True]:.0f} GFLOP/s bf16 (channels_last_3d)")
-    print(f"{'network':18s} {'params':>9s} {'GFLOP/step':>11s} {'precision':>9s} {'s/step':>7s} "
-          f"{'GFLOP/s':>8s} {'% roofline':>10s}")
-    for name, config in CONFIGS.items():
-        flop = step_flops(config)
-        params = sum(p.numel() for p in StereoNet(config).parameters())
-        for bf16 in (False, True):
-            step, *_ = step_fn(config, bf16)
-            seconds = median_seconds(step, args.repeat)
-            rate = flop / seconds / 1e9
-            print(f"{name:18s} {params:9,d} {flop / 1e9:11.1f} {'bf16' if bf16 else 'fp32':>9s} "
-                  f"{seconds:7.2f} {rate:8.0f} {100 * rate / roof[bf16]:9.0f} %")
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, CPU capability "
+          f"{torch.backends.cpu.get_cpu_capability()}; median of {args.repeat} paired steps after 2 warm-up "
+          "rounds")
+    roof = [conv3d_rate(3, backward=True, channels_last=False, bf16=False)]
+    rows = []
+    for name, cfg in NETWORKS.items():
+        flop = step_flops(cfg)
+        steps = {"before": stepper(cfg, old=True), "after": stepper(cfg, old=False)}
+        if args.bf16 and cfg is NETWORKS[next(iter(NETWORKS))]:         # the default recipe only
+            steps["after, bf16"] = stepper(TrainConfig(**{**cfg.to_dict(), "bf16": True}), old=False)
+        seconds = paired(steps, args.repeat)
+        rows.append((name, flop, seconds))
+    roof.append(conv3d_rate(3, backward=True, channels_last=False, bf16=False))
+    rate = statistics.mean(roof)
+    print(f"conv3d 64 -> 64, 3x3x3, forward + backward, float32: {roof[0]:.0f} and {roof[1]:.0f} GFLOP/s "
+          f"(before and after the steps); {rate:.0f} is 100 %")
+    print(f"{'network':36s} {'GFLOP':>6s} {'path':>11s} {'ms/step':>8s} {'GFLOP/s':>8s} {'% conv3d':>8s} "
+          f"{'speed-up':>9s}")
+    for name, flop, seconds in rows:
+        base = seconds["before"]
+        for path, times in seconds.items():
+            ms = 1e3 * statistics.median(times)
+            ratio = statistics.median(b / t for b, t in zip(base, times, strict=True))
+            speed = flop / statistics.median(times) / 1e9
+            print(f"{name:36s} {flop / 1e9:6.2f} {path:>11s} {ms:8.0f} {speed:8.1f} "
+                  f"{100 * speed / rate:7.1f} % {ratio:8.2f}x")
+    if args.epe:
+        print(f"\nthe default recipe trained {args.epe} steps, seed 0, before and after:")
+        epe_check(args.epe)
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .data.io import _atomic_write, read_calib, read_pair, write_kitti_disp, write_pfm, write_ply
+from .data.io import atomic_write, read_calib, read_pair, write_kitti_disp, write_pfm, write_ply
 from .data.samples import dataset_pairs, load_sample, sample_files, sample_names
 from .metrics import evaluate
 from .pipeline import PRESETS, match
@@ -43,7 +43,7 @@ def _write_disp(path: Path, disp: np.ndarray) -> None:
 
         buf = io.BytesIO()
         np.save(buf, disp)
-        _atomic_write(path, buf.getvalue())
+        atomic_write(path, buf.getvalue())
 
 
 def _check_output(path: Path) -> Path:

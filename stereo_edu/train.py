@@ -57,8 +57,8 @@ from .nn.model import ModelConfig, StereoNet, load_checkpoint, save_checkpoint
 from .ref.model import AGGREGATIONS
 from .ref.windows import WINDOWS
 
-__all__ = ["TrainConfig", "train", "predict", "validate", "validation_pairs", "batch_at", "real_pairs",
-           "jitter_view", "interpolate", "interpolate_weights", "lineage",
+__all__ = ["TrainConfig", "train", "train_step", "make_optimizer", "predict", "validate", "validation_pairs",
+           "batch_at", "real_pairs", "jitter_view", "interpolate", "interpolate_weights", "lineage",
            "CHECKPOINT", "MODEL", "BEST", "HISTORY"]
 
 #: The run folder's files: the last checkpoint (with the optimizer), the final model, the model of
@@ -489,7 +489,8 @@ def _autocast(device: torch.device, enabled: bool):
     return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
 
 
-def _optimizer(cfg: TrainConfig, params):
+def make_optimizer(cfg: TrainConfig, params) -> torch.optim.Optimizer:
+    """The optimiser of ``cfg`` (Adam or RMSProp at ``cfg.lr``) over ``params``."""
     if cfg.optimizer == "adam":
         return torch.optim.Adam(params, lr=cfg.lr)
     return torch.optim.RMSprop(params, lr=cfg.lr)
@@ -513,6 +514,32 @@ def _finite_gradients(model: torch.nn.Module) -> bool:
     return bool(torch.stack([torch.isfinite(g).all() for g in grads]).all()) if grads else True
 
 
+def train_step(net: torch.nn.Module, optimizer: torch.optim.Optimizer, cfg: TrainConfig, step: int,
+               batch, device: torch.device) -> tuple[float, bool]:
+    """One optimiser step of a run: ``(loss, taken)``.
+
+    The learning rate of ``step``, the forward pass on ``batch`` (:func:`batch_at`), the loss
+    of ``cfg.loss``, the backward pass and the update, which is skipped (``taken`` False) when a
+    gradient is not finite (:func:`_finite_gradients`).  ``net`` is the model, or its
+    DistributedDataParallel wrapper.
+    """
+    left, right, disp_gt = (x.to(device) for x in batch)
+    for group in optimizer.param_groups:
+        group["lr"] = _lr_at(cfg, step)
+    with _autocast(device, cfg.bf16):
+        volumes = net(left, right, return_volumes=True)
+    if cfg.loss == "likelihood":
+        loss = likelihood_loss(volumes["aggregated"].float(), disp_gt, cfg.max_disp)
+    else:
+        loss = disparity_loss(volumes["disp"].float(), disp_gt, cfg.max_disp)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    taken = _finite_gradients(net)
+    if taken:
+        optimizer.step()
+    return loss.item(), taken
+
+
 def _distributed() -> tuple[int, int]:
     """(rank, world size), joining the process group when started by torchrun."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
@@ -527,7 +554,7 @@ def _distributed() -> tuple[int, int]:
 
 
 def _write_history(path: Path, history: list[dict]) -> None:
-    from .data.io import _atomic_write
+    from .data.io import atomic_write
 
     keys = list(dict.fromkeys(k for row in history for k in row))
     buf = io.StringIO()
@@ -535,7 +562,7 @@ def _write_history(path: Path, history: list[dict]) -> None:
     writer.writeheader()
     for row in history:
         writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
-    _atomic_write(path, buf.getvalue().encode())
+    atomic_write(path, buf.getvalue().encode())
 
 
 def _is_best(history: list[dict]) -> bool:
@@ -654,7 +681,7 @@ def train(cfg: TrainConfig | None, out, *, resume: bool = False, progress: bool 
     if ckpt is not None and device.type == "cuda" and "cuda" in extra["rng"]:
         torch.cuda.set_rng_state(extra["rng"]["cuda"], device)
     model.to(device).train()
-    optimizer = _optimizer(cfg, model.parameters())
+    optimizer = make_optimizer(cfg, model.parameters())
     if ckpt is not None:
         optimizer.load_state_dict(ckpt["optimizer"])
     net = model
@@ -698,24 +725,11 @@ def train(cfg: TrainConfig | None, out, *, resume: bool = False, progress: bool 
     try:
         while step < last:
             t = time.perf_counter()
-            left, right, disp_gt = (x.to(device) for x in batch_at(cfg, step, rank, real))
-            for group in optimizer.param_groups:
-                group["lr"] = _lr_at(cfg, step)
-            with _autocast(device, cfg.bf16):
-                volumes = net(left, right, return_volumes=True)
-            if cfg.loss == "likelihood":
-                loss = likelihood_loss(volumes["aggregated"].float(), disp_gt, cfg.max_disp)
-            else:
-                loss = disparity_loss(volumes["disp"].float(), disp_gt, cfg.max_disp)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            if _finite_gradients(model):
-                optimizer.step()
-            else:                                    # see _finite_gradients
-                skipped += 1
+            loss, taken = train_step(net, optimizer, cfg, step, batch_at(cfg, step, rank, real), device)
+            skipped += not taken
             step += 1
             seconds += time.perf_counter() - t
-            losses.append(loss.item())           # L1: the EPE over the valid pixels; or the likelihood loss
+            losses.append(loss)                  # L1: the EPE over the valid pixels; or the likelihood loss
             bar.update(1)
             bar.set_postfix(loss=f"{np.mean(losses[-50:]):.3f}", refresh=False)
             if rank != 0:

@@ -310,21 +310,21 @@ def test_real_middlebury2001_pgm(bundled_samples):
 
 
 def test_written_files_are_readable_by_others(tmp_path):
-    from stereo_edu.data.io import _atomic_write
+    from stereo_edu.data.io import atomic_write
 
-    _atomic_write(tmp_path / "a.txt", b"x")
+    atomic_write(tmp_path / "a.txt", b"x")
     assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o644
     assert [p.name for p in tmp_path.iterdir()] == ["a.txt"]                  # no temporary file left
 
 
 def test_a_folder_is_named_as_a_folder(tmp_path):
-    from stereo_edu.data.io import _atomic_write
+    from stereo_edu.data.io import atomic_write
 
     (tmp_path / "d.png").mkdir()
     with pytest.raises(IsADirectoryError, match="d.png is a folder, not a file"):
         read_image(tmp_path / "d.png")
     with pytest.raises(IsADirectoryError, match="d.png is a folder; give a file name to write"):
-        _atomic_write(tmp_path / "d.png", b"x")
+        atomic_write(tmp_path / "d.png", b"x")
     with pytest.raises(FileNotFoundError, match="folder .*missing does not exist"):
-        _atomic_write(tmp_path / "missing" / "a.pfm", b"x")
+        atomic_write(tmp_path / "missing" / "a.pfm", b"x")
     assert not list((tmp_path).glob("**/.*.tmp"))                      # no hidden temporary file left

@@ -32,7 +32,7 @@ from PIL import Image, UnidentifiedImageError
 from ..geometry import disparity_to_depth
 
 __all__ = [
-    "read_pfm", "write_pfm", "read_kitti_disp", "write_kitti_disp", "read_middlebury_disp",
+    "atomic_write", "read_pfm", "write_pfm", "read_kitti_disp", "write_kitti_disp", "read_middlebury_disp",
     "read_nonocc_mask", "read_image", "read_pair", "write_image", "read_calib", "Calib", "write_ply",
 ]
 
@@ -49,7 +49,10 @@ def _existing(path) -> Path:
     return path
 
 
-def _atomic_write(path, data: bytes) -> None:
+def atomic_write(path, data: bytes) -> None:
+    """Write ``data`` to the file ``path`` all at once: into a temporary file beside it, then moved
+    over it (``os.replace``), so that a crash never leaves a half-written file under the name.
+    The folder must exist; a folder of that name is refused."""
     path = Path(path)
     if path.is_dir():
         raise IsADirectoryError(f"{path} is a folder; give a file name to write")
@@ -140,7 +143,7 @@ def write_pfm(path, image, *, little_endian: bool = True) -> None:
     H, W = image.shape[:2]
     header = b"%s\n%d %d\n%s\n" % (magic, W, H, b"-1.0" if little_endian else b"1.0")
     body = np.ascontiguousarray(image[::-1], dtype="<f4" if little_endian else ">f4")
-    _atomic_write(path, header + body.tobytes())
+    atomic_write(path, header + body.tobytes())
 
 
 def read_kitti_disp(path) -> np.ndarray:
@@ -187,7 +190,7 @@ def write_kitti_disp(path, disp) -> None:
         raise ValueError(
             f"disp reaches {disp[valid].max():.2f} px; the KITTI encoding holds at most 255.996"
         )
-    _atomic_write(path, _png_bytes(value.astype(np.uint16)))
+    atomic_write(path, _png_bytes(value.astype(np.uint16)))
 
 
 def _png_bytes(array: np.ndarray) -> bytes:
@@ -204,7 +207,7 @@ def write_image(path, image) -> None:
         raise ValueError(f"{path}: write_image writes PNG; name the file *.png")
     if image.dtype != np.uint8 or image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
         raise ValueError(f"image must be uint8 (H, W) or (H, W, 3), got {image.dtype} {image.shape}")
-    _atomic_write(path, _png_bytes(np.ascontiguousarray(image)))
+    atomic_write(path, _png_bytes(np.ascontiguousarray(image)))
 
 
 def read_middlebury_disp(path, scale: float) -> np.ndarray:
@@ -445,4 +448,4 @@ def write_ply(path, points, colors=None) -> None:
     kinds = {"<f4": "float", "u1": "uchar"}
     header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(points)}"]
     header += [f"property {kinds[t]} {name}" for name, t in fields] + ["end_header", ""]
-    _atomic_write(path, "\n".join(header).encode() + vertex.tobytes())
+    atomic_write(path, "\n".join(header).encode() + vertex.tobytes())
