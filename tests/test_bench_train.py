@@ -1,0 +1,114 @@
+"""bench/train.py and bench/figure1.py: the old path they time against, and the Figure 1 bookkeeping."""
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from stereo_edu.nn import two_stream as nts
+from stereo_edu.nn.model import ModelConfig, StereoNet
+from stereo_edu.train import TrainConfig
+
+BENCH = Path(__file__).resolve().parents[1] / "bench"
+
+
+def _load(name: str):
+    sys.path.insert(0, str(BENCH))                  # the scripts import their neighbours (deep, _timing)
+    try:
+        spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCH / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(BENCH))
+    return module
+
+
+@pytest.fixture(scope="module")
+def bench_train():
+    return _load("train")
+
+
+@pytest.fixture(scope="module")
+def figure1():
+    return _load("figure1")
+
+
+@pytest.mark.parametrize("fusion", ["max", "sum"])
+def test_before_is_the_same_network_by_the_old_path_and_is_undone(bench_train, fusion):
+    torch.manual_seed(0)
+    net = StereoNet(ModelConfig(features=2, proposals=3, max_disp=8, fusion=fusion)).eval()
+    left, right = torch.rand(1, 3, 12, 20), torch.rand(1, 3, 12, 20)
+    forward, fuse = nts.ProposalStream.forward, nts.fuse
+    with torch.no_grad():
+        new = net(left, right, return_volumes=True)
+        with bench_train.before():
+            assert nts.ProposalStream.forward is nts.ProposalStream.layers and nts.fuse is not fuse
+            old = net(left, right, return_volumes=True)
+    assert nts.ProposalStream.forward is forward and nts.fuse is fuse
+    for key in ("proposals", "aggregated", "disp"):
+        torch.testing.assert_close(new[key], old[key], rtol=1e-5, atol=1e-5)
+
+
+def test_stepper_takes_the_runs_steps_on_both_paths(bench_train):
+    cfg = TrainConfig(**{**bench_train.RECIPE, "features": 2, "proposals": 2}, crop=(32, 64), max_disp=16,
+                      val_pairs=1)
+    old, new = bench_train.stepper(cfg, old=True), bench_train.stepper(cfg, old=False)
+    assert all(step() > 0 for step in (old, new, old, new))
+
+
+def _row(figure1, variant, seed, epe):
+    return {"variant": variant, "architecture": figure1.VARIANTS[variant][1], "seed": seed, "val_epe": epe,
+            "val_bad2": 10.0 * epe, "motorcycle_bad2": 20.0 + seed, "samples": {"kitti2015/x": {"d1": epe}}}
+
+
+def test_figure1_table_gives_mean_and_spread_over_seeds(figure1):
+    rows = [_row(figure1, "box", 0, 2.0), _row(figure1, "box", 1, 4.0), _row(figure1, "none", 0, 5.0)]
+    lines = figure1.table(rows).splitlines()
+    assert lines[0].startswith("| variant | arch. | seeds | synthetic EPE px")
+    assert "kitti2015/x >1" not in lines[0] and "kitti2015/x d1 %" in lines[0]
+    none, box = lines[2], lines[3]                                      # in the order of VARIANTS
+    assert none.startswith("| none | A | 0 | 5.00 |")
+    assert box.startswith("| box | A | 0, 1 | 3.00 (2.00-4.00) | 30.00 (20.00-40.00) | 20.50 (20.00-21.00) |")
+
+
+def test_figure1_runs_only_the_rows_it_lacks_and_keeps_the_other_entries(figure1, tmp_path, monkeypatch):
+    out = tmp_path / "ablation.json"
+    out.write_text(json.dumps({"rows": ["table 3"]}))
+    ran = []
+
+    def fake_run(variant, seed, steps, folder, samples):
+        ran.append((variant, seed))
+        return _row(figure1, variant, seed, 1.0 + seed)
+
+    monkeypatch.setattr(figure1, "run", fake_run)
+    def argv(*seeds):
+        return ["figure1.py", "--out", str(tmp_path / "runs"), "--steps", "7", "--only", "box", "none",
+                "--seeds", *seeds, "--json", str(out)]
+
+    monkeypatch.setattr(sys, "argv", argv("0", "1"))
+    figure1.main()
+    assert ran == [("box", 0), ("box", 1), ("none", 0), ("none", 1)]
+    data = json.loads(out.read_text())
+    assert data["rows"] == ["table 3"] and data["figure1"]["recipe"]["steps"] == 7
+    assert [(r["variant"], r["seed"]) for r in data["figure1"]["rows"]] == [("none", 0), ("none", 1),
+                                                                           ("box", 0), ("box", 1)]
+    ran.clear()
+    monkeypatch.setattr(sys, "argv", argv("1", "2"))
+    figure1.main()
+    assert ran == [("box", 2), ("none", 2)]                              # seed 1 was there
+    monkeypatch.setattr(sys, "argv", ["figure1.py", "--out", "x", "--steps", "8", "--json", str(out)])
+    with pytest.raises(SystemExit, match="trained with"):
+        figure1.main()
+
+
+def test_figure1_run_trains_and_scores_a_variant(figure1, tmp_path, monkeypatch):
+    monkeypatch.setattr(figure1, "RECIPE", {**figure1.RECIPE, "features": 2, "proposals": 2, "crop": (32, 64),
+                                            "max_disp": 16})
+    row = figure1.run("two-stream (sum)", 3, 2, tmp_path, samples=[])
+    assert (tmp_path / "two-stream-sum" / "seed3" / "model.pt").exists()
+    assert row["variant"] == "two-stream (sum)" and row["architecture"] == "B" and row["seed"] == 3
+    assert row["aggregation"] == "two-stream" and row["fusion"] == "sum" and row["steps"] == 2
+    assert row["val_epe"] > 0 and row["motorcycle_bad2"] > 0 and "samples" not in row
