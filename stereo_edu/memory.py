@@ -37,7 +37,7 @@ MATCH_PEAK = {
     "wta": (1.25, 6), "box": (2.0, 8), "guided": (2.0, 64), "sgm": (3.0, 17), "bilateral": (2.35, 101),
     "cross": (2.0, 25), "cross-sgm": (4.0, 17), "fused": (1.0, 24), "best-classical": (1.0, 30),
     "opencv-sgbm": (0.0, 20),
-    "two-stream": (27.5, 0), "census+two-stream": (15.5, 0), "ad-census+two-stream": (15.5, 0),
+    "two-stream": (13.0, 241), "census+two-stream": (15.5, 0), "ad-census+two-stream": (15.5, 0),
     "best-learned": (15.5, 0),
 }
 #: One training step of the shipped network (F = 8, G = 4, Adam) as ``(volumes, fixed bytes)``:
