@@ -20,8 +20,9 @@ rate of a 64 -> 64, 3x3x3 conv3d in float32 measured in the same run, before and
 
 ``--bf16`` adds the default recipe's step under bfloat16 autocast (``--bf16`` of ``stereo-edu train``);
 on a CPU without bfloat16 units (AVX2 only; the first line says what torch found) it is emulated.
-``--epe STEPS`` trains the default recipe STEPS steps both ways (same seed, same data) and prints
-the held-out synthetic EPE of each: the speed-up must not cost accuracy.
+``--epe STEPS`` trains the default recipe STEPS steps both ways (same seed, same data; once per seed
+of ``--epe-seeds``) and prints the held-out synthetic EPE of each: the speed-up must not cost
+accuracy.
 """
 
 from __future__ import annotations
@@ -108,17 +109,22 @@ def paired(steps: dict, repeat: int) -> dict[str, list[float]]:
     return seconds
 
 
-def epe_check(steps: int) -> None:
-    """Train the default recipe ``steps`` steps before and after; print the held-out EPE of each."""
-    cfg = TrainConfig(**RECIPE, steps=steps, val_every=steps, checkpoint_every=0, val_motorcycle=False)
-    for name, context in (("before", before()), ("after", contextlib.nullcontext())):
-        with tempfile.TemporaryDirectory() as out, context:
-            result = train(cfg, out, progress=False)
-        last = result["history"][-1]
-        print(f"  {name:6s}: held-out synthetic EPE {last['val_epe']:.4f} px, "
-              f"bad-2 {last['val_bad2']:.2f} %, "
-              f"{result['seconds'] / steps * 1e3:.0f} ms a step (training loss {last['loss']:.4f})",
-              flush=True)
+def epe_check(steps: int, seeds: list[int]) -> None:
+    """Train the default recipe ``steps`` steps before and after, once per seed; print the held-out EPE.
+
+    The two paths compute the same function to rounding, and rounding differences grow over a run
+    as a change of seed would: compare the difference of the paths with the spread of the seeds.
+    """
+    for seed in seeds:
+        cfg = TrainConfig(**RECIPE, steps=steps, seed=seed, val_every=steps, checkpoint_every=0,
+                          val_motorcycle=False)
+        for name, context in (("before", before()), ("after", contextlib.nullcontext())):
+            with tempfile.TemporaryDirectory() as out, context:
+                result = train(cfg, out, progress=False)
+            last = result["history"][-1]
+            print(f"  seed {seed}, {name:6s}: held-out synthetic EPE {last['val_epe']:.4f} px, "
+                  f"bad-2 {last['val_bad2']:.2f} %, {result['seconds'] / steps * 1e3:.0f} ms a step "
+                  f"(training loss {last['loss']:.4f})", flush=True)
 
 
 def main() -> None:
@@ -126,6 +132,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=10, help="paired steps per network (default 10)")
     parser.add_argument("--bf16", action="store_true", help="also the library's step under bf16 autocast")
     parser.add_argument("--epe", type=int, metavar="STEPS", help="train the default recipe STEPS steps, both")
+    parser.add_argument("--epe-seeds", type=int, nargs="+", default=[0], help="seeds of --epe (default 0)")
     args = parser.parse_args()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, CPU capability "
           f"{torch.backends.cpu.get_cpu_capability()}; median of {args.repeat} paired steps after 2 warm-up "
@@ -154,8 +161,8 @@ def main() -> None:
             print(f"{name:36s} {flop / 1e9:6.2f} {path:>11s} {ms:8.0f} {speed:8.1f} "
                   f"{100 * speed / rate:7.1f} % {ratio:8.2f}x")
     if args.epe:
-        print(f"\nthe default recipe trained {args.epe} steps, seed 0, before and after:")
-        epe_check(args.epe)
+        print(f"\nthe default recipe trained {args.epe} steps, before and after:")
+        epe_check(args.epe, args.epe_seeds)
 
 
 if __name__ == "__main__":
