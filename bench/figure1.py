@@ -89,7 +89,8 @@ def table(rows: list[dict]) -> str:
     names = [n for n in dict.fromkeys(s for r in rows for s in r.get("samples", {}))]
     metrics = {n: next(iter(r["samples"][n])) for r in rows for n in r.get("samples", {})}
     head = (["variant", "arch.", "seeds"] + [h for _, h in COLUMNS]
-            + [f"{n} {metrics[n].replace('bad', '>')} {'%' if metrics[n] != 'epe' else 'px'}" for n in names])
+            + [f"sample {n} {metrics[n].replace('bad', '>')} {'%' if metrics[n] != 'epe' else 'px'}"
+               for n in names])
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for variant in VARIANTS:
         mine = [r for r in rows if r["variant"] == variant]
