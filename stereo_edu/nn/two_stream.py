@@ -56,11 +56,10 @@ class ProposalStream(nn.Module):
     (h, w) (:meth:`kernel`), and that is how :meth:`forward` computes them: its
     input channels are the cost at ``d - 1, d, d + 1``, and the biases, which
     the zero padding trims at the border, come from the same filter applied to
-    an image of ones.  The
-    numbers are those of the four layers run one after the other
-    (:meth:`layers`; the NumPy twin does the same), to rounding; a CPU computes
-    them several times faster, because the stream's G-channel volumes are made
-    once instead of four times (``bench/train.py``).
+    an image of ones.  The numbers are those of the four layers run one after
+    the other (:meth:`layers`; the NumPy twin does the same), to rounding; a
+    CPU computes them several times faster, because the stream's G-channel
+    volumes are made once instead of four times (``bench/train.py``).
 
     References
     ----------
@@ -290,9 +289,8 @@ def fuse(proposals: torch.Tensor, guidance: torch.Tensor, fusion: str = "max") -
         got = tuple(guidance.shape) if isinstance(guidance, torch.Tensor) else type(guidance).__name__
         raise ValueError(f"guidance must be a float tensor (B, G, H, W) = ({B}, {G}, {H}, {W}) to match "
                          f"proposals, got {got}")
-    if fusion == "sum":
-        return (proposals * guidance[:, :, None]).sum(dim=1)                # (B, D, H, W)
-    return (proposals * guidance[:, :, None]).amax(dim=1)               # (B, D, H, W)
+    weighted = proposals * guidance[:, :, None]                             # (B, G, D, H, W)
+    return weighted.sum(dim=1) if fusion == "sum" else weighted.amax(dim=1)  # (B, D, H, W)
 
 
 class TwoStream(nn.Module):
