@@ -127,8 +127,9 @@ def main() -> None:
     samples = list(iter_dataset(args.samples)) if args.samples else []
     if samples:
         entry["samples"] = str(args.samples)
-    for variant in args.only or VARIANTS:
-        for seed in args.seeds:
+    # Seed by seed, so that a part of the runs already sets every variant beside the others.
+    for seed in args.seeds:
+        for variant in args.only or VARIANTS:
             if any(r["variant"] == variant and r["seed"] == seed for r in rows):
                 continue
             print(f"{variant}, seed {seed}: training {args.steps} steps", flush=True)
