@@ -19,7 +19,7 @@ import numpy as np
 from _timing import median_seconds, once_seconds, paired_ratio
 
 import stereo_edu as se
-from stereo_edu._checks import check_pair
+from stereo_edu.checks import check_pair
 from stereo_edu.peers import opencv_sgbm
 from stereo_edu.pipeline import BEST_CLASSICAL
 from stereo_edu.ref import aggregate as agg

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._checks import as_image, check_disp
+from .checks import as_image, check_disp
 
 __all__ = ["disparity_to_depth", "occlusion_mask", "point_cloud"]
 

@@ -11,7 +11,6 @@ imported only when a method runs, so ``import stereo_edu`` stays light.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import os
 from pathlib import Path
@@ -19,11 +18,11 @@ from pathlib import Path
 import numpy as np
 
 from . import registry
-from ._checks import check_max_disp, check_pair
+from .checks import check_max_disp, check_pair
 
 __all__ = ["AD_CENSUS_CHECKPOINT", "CENSUS_CHECKPOINT", "CENSUS_PAPER_CHECKPOINT",
            "DEFAULT_CHECKPOINT", "FINETUNED_CHECKPOINT", "MAX_CHECKPOINT", "NONE_CHECKPOINT",
-           "SYNTHETIC_CHECKPOINT", "ad_census_two_stream", "census_two_stream", "two_stream", "with_max_disp"]
+           "SYNTHETIC_CHECKPOINT", "ad_census_two_stream", "census_two_stream", "two_stream"]
 
 #: The default of ``"two-stream"`` (``data/checkpoints/`` of the repository): the weights of the
 #: synthetic network below and of its fine-tuned copy :data:`FINETUNED_CHECKPOINT`, interpolated
@@ -61,37 +60,6 @@ MAX_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("two_stream_max.pt")
 NONE_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("none.pt")
 
 
-def check_device(device) -> str:
-    """``device`` as a torch device string, or a ValueError that names it: not a device, or one
-    this machine does not have."""
-    import torch
-
-    if not isinstance(device, str | torch.device):
-        raise ValueError(f"device must be a string such as 'cpu' or 'cuda', got {device!r}")
-    try:
-        parsed = torch.device(device)
-    except (RuntimeError, ValueError):
-        raise ValueError(f"device {str(device)!r} is not a torch device (expected 'cpu', 'cuda', "
-                         "'cuda:1', ...)") from None
-    if parsed.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device {str(device)!r}: torch sees no CUDA device here")
-    if parsed.type == "mps" and not torch.backends.mps.is_available():
-        raise ValueError(f"device {str(device)!r}: torch sees no MPS device here")
-    return str(parsed)
-
-
-def with_max_disp(model, max_disp: int):
-    """``model``, or a copy of it searching ``max_disp`` disparities (the weights do not depend on it)."""
-    from .nn.model import StereoNet
-
-    if model.config.max_disp == max_disp:
-        return model
-    param = next(model.parameters())
-    resized = StereoNet(dataclasses.replace(model.config, max_disp=max_disp)).to(param.device, param.dtype)
-    resized.load_state_dict(model.state_dict())
-    return resized.train(model.training)
-
-
 @functools.lru_cache(maxsize=8)
 def _load(path: str, mtime: float, max_disp: int | None):
     """The checkpoint's network with ``max_disp`` hypotheses (None: as stored), in eval mode.
@@ -102,13 +70,16 @@ def _load(path: str, mtime: float, max_disp: int | None):
 
     if max_disp is None:
         return load_checkpoint(path)[0].eval()
-    return with_max_disp(_load(path, mtime, None), max_disp).eval()
+    return _load(path, mtime, None).with_max_disp(max_disp).eval()
 
 
 def _run(method: str, left, right, max_disp: int, checkpoint, default: Path, device: str,
          cost: str | None = None) -> np.ndarray:
     """The disparity of the network in ``checkpoint`` (``default`` if None), whose cost must be ``cost``."""
     import torch
+
+    from .nn.checks import check_device
+    from .nn.images import to_batch
 
     left, right = check_pair(left, right)
     H, W, C = left.shape
@@ -131,9 +102,9 @@ def _run(method: str, left, right, max_disp: int, checkpoint, default: Path, dev
                          f"{path} holds one with cost={stored!r}; run it with method='two-stream'")
     model = _load(str(path), mtime, max_disp).to(device)
     dtype = next(model.parameters()).dtype
-    to_tensor = lambda im: torch.from_numpy(im).permute(2, 0, 1)[None].to(device, dtype)  # noqa: E731
+    left, right = (to_batch(im, dtype=dtype, device=device) for im in (left, right))
     with torch.no_grad():
-        disp = model(to_tensor(left), to_tensor(right))[0]                  # (H, W)
+        disp = model(left, right)[0]                                        # (H, W)
     return disp.float().cpu().numpy()
 
 

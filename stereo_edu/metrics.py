@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._checks import check_disp, check_mask
+from .checks import check_disp, check_mask
 
 __all__ = ["evaluate", "THRESHOLDS"]
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import registry
-from ._checks import check_max_disp, check_pair
+from .checks import check_max_disp, check_pair
 
 __all__ = ["opencv_sgbm"]
 

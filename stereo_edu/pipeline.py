@@ -15,17 +15,16 @@ import inspect
 import numpy as np
 
 from . import memory, registry
-from ._checks import check_cost_images, check_int, check_max_disp, check_number, check_pair
+from .checks import check_cost_images, check_int, check_max_disp, check_number, check_pair
 from .ref import aggregate as ref_aggregate
 from .ref import cost as ref_cost
 from .ref import disparity as ref_disparity
 from .ref import fused
-from .ref._numba import available as numba_available
+from .ref.impl import available as numba_available
 
 __all__ = ["cost_volume", "aggregate", "match", "select", "refine", "BEST_CLASSICAL", "BEST_LEARNED"]
 
-for _name, _fn in [("ad", ref_cost.ad), ("tad-grad", ref_cost.tad_grad), ("census", ref_cost.census),
-                   ("zncc", ref_cost.zncc), ("ad-census", ref_cost.ad_census)]:
+for _name, _fn in ref_cost.COSTS.items():
     registry.register_cost(_name)(_fn)
 
 
@@ -35,9 +34,7 @@ def _no_aggregation(cost, left, right):
     return cost
 
 
-for _name, _fn in [("box", ref_aggregate.box), ("bilateral", ref_aggregate.bilateral),
-                   ("cross", ref_aggregate.cross), ("guided", ref_aggregate.guided),
-                   ("sgm", ref_aggregate.sgm), ("cross-sgm", ref_aggregate.cross_sgm)]:
+for _name, _fn in ref_aggregate.METHODS.items():
     registry.register_aggregation(_name)(_fn)
 
 #: Named settings of the classical pipeline, each a method of the registry, chosen by

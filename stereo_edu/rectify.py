@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._checks import check_pair
+from .checks import check_pair
 
 __all__ = ["Matches", "Rectified", "StereoCalib", "match_features", "vertical_offsets", "suggest_max_disp",
            "rectify_uncalibrated", "rectify_calibrated", "read_stereo_calib", "rotate_view", "MIN_MATCHES"]

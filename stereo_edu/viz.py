@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
 
-from ._checks import as_image, check_disp
+from .checks import as_image, check_disp
 
 __all__ = ["colorize_disp", "error_image", "plot_panel", "plot_comparison", "check_figure_path",
            "plot_pipeline", "ERROR_BINS", "PIPELINE"]

@@ -2,8 +2,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from stereo_edu.data.samples import BUNDLED
+
+# The float32 tolerances of the tests are those of IEEE float32: no TensorFloat-32 on a GPU that has it.
+torch.backends.cuda.matmul.allow_tf32 = False
+torch.backends.cudnn.allow_tf32 = False
 
 
 @pytest.fixture

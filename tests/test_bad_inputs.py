@@ -16,7 +16,7 @@ import torch
 from PIL import Image
 
 import stereo_edu as se
-from tests.test_io import CALIB
+from tests.helpers import CALIB
 
 
 @pytest.fixture(scope="module")

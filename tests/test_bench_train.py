@@ -90,7 +90,7 @@ def test_figure1_runs_only_the_rows_it_lacks_and_keeps_the_other_entries(figure1
 
     monkeypatch.setattr(sys, "argv", argv("0", "1"))
     figure1.main()
-    assert ran == [("box", 0), ("box", 1), ("none", 0), ("none", 1)]
+    assert ran == [("box", 0), ("none", 0), ("box", 1), ("none", 1)]                  # seed by seed
     data = json.loads(out.read_text())
     assert data["rows"] == ["table 3"] and data["figure1"]["recipe"]["steps"] == 7
     assert [(r["variant"], r["seed"]) for r in data["figure1"]["rows"]] == [("none", 0), ("none", 1),

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from stereo_edu._checks import as_image, check_max_disp, check_pair
+from stereo_edu.checks import as_image, check_max_disp, check_pair
 
 
 def test_uint8_and_uint16_scale_to_unit_range():

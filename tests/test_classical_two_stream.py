@@ -10,8 +10,7 @@ import stereo_edu as se
 from stereo_edu.nn.model import ModelConfig, StereoNet, load_checkpoint, save_checkpoint
 from stereo_edu.nn.two_stream import TwoStream
 from stereo_edu.ref.model import AGGREGATIONS, COSTS, INITIAL_COST_SCALE, TWO_STREAM_MODES, forward
-from tests.test_learned import assert_runs_the_network
-from tests.test_model import _params, _torch, one_training_step
+from tests.helpers import as_batch, assert_runs_the_network, one_training_step, state
 
 SMALL = dict(proposals=4, guidance_width=8, max_disp=8)
 
@@ -38,8 +37,8 @@ def test_numpy_equals_torch_float64(rng, cost, aggregation):
     net = _net(cfg)
     left, right = _pair(rng)
     with torch.no_grad():
-        out = net(_torch(left), _torch(right), return_volumes=True)
-    want = forward(_params(net), cfg, left, right)
+        out = net(as_batch(left), as_batch(right), return_volumes=True)
+    want = forward(state(net), cfg, left, right)
     assert want.shape == (24, 40) and want.dtype == np.float64
     assert np.abs(out["disp"][0].numpy() - want).max() < 1e-6
     assert out["disp"].std() > 0.1                                  # not a flat map: the test has teeth
@@ -56,8 +55,8 @@ def test_classical_aggregations_learn_only_the_scale(rng, cost, aggregation):
     assert [k for k, _ in net.named_parameters()] == ["log_scale"]
     left, right = _pair(rng)
     with torch.no_grad():
-        disp = net(_torch(left), _torch(right))[0].numpy()
-    want = forward(_params(net), cfg.to_dict(), left, right)
+        disp = net(as_batch(left), as_batch(right))[0].numpy()
+    want = forward(state(net), cfg.to_dict(), left, right)
     assert np.abs(disp - want).max() < 1e-6 and disp.std() > 0.1
 
 

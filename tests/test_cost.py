@@ -120,9 +120,9 @@ def test_compiled_census_and_ad_equal_numpy_to_the_bit(rng, dtype, shape, D, rad
     left, right = rng.random(shape).astype(dtype), rng.random(shape).astype(dtype)
 
     def each(impl):
-        out = [ref_cost._ad(left, right, D, impl)]
+        out = [ref_cost.ad_volume(left, right, D, impl)]
         if radius:
-            out += [ref_cost._census(left, right, D, radius, impl),
+            out += [ref_cost.census_volume(left, right, D, radius, impl),
                     ref_cost.census_transform(left, radius=radius, impl=impl),
                     ref_cost.ad_census(left, right, D, radius=radius, impl=impl),
                     ref_cost.ad_census(left, right, D, radius=radius, lambda_census=0.05, lambda_ad=2.0,
@@ -157,7 +157,7 @@ def test_ad_census_holds_invalid_only_where_x_minus_d_is_outside():
 
 def test_popcount_table_agrees_with_numpy(rng):
     words = rng.integers(0, 2**63, (5, 7, 2), dtype=np.uint64) * np.uint64(2) + np.uint64(1)
-    np.testing.assert_array_equal(ref_cost._popcount_table(words), np.bitwise_count(words))
+    np.testing.assert_array_equal(ref_cost.popcount_table(words), np.bitwise_count(words))
 
 
 @pytest.mark.parametrize("radius, shape, D", [(1, (5, 7), 7), (2, (7, 9), 6), (3, (7, 8), 4)])
@@ -255,7 +255,7 @@ def test_torch_ad_census_equals_numpy(rng, C):
     """float64: the twin of the pair-dtype reference, tight; float32: of the library's cost, loose."""
     left, right = _batch(rng, torch.float64, C)
     got = nn_cost.ad_census(_to_torch(left, torch.float64), _to_torch(right, torch.float64), 5, radius=2)
-    want = np.stack([ref_cost._ad_census(left[b], right[b], 5, 2) for b in range(2)])
+    want = np.stack([ref_cost.ad_census_volume(left[b], right[b], 5, 2) for b in range(2)])
     assert got.dtype == torch.float64 and want.dtype == np.float64
     np.testing.assert_allclose(got.numpy(), want, rtol=0, atol=1e-12)
     left, right = _batch(rng, torch.float32, C)
@@ -277,7 +277,7 @@ def test_torch_ad_census_gradient_is_the_ad_terms(rng):
                                          ("lambda_ad", float("nan")), ("lambda_census", True)])
 def test_torch_ad_census_refuses_bad_scales(name, value):
     left = right = torch.zeros(1, 3, 5, 7)
-    with pytest.raises(ValueError, match=f"{name} must be a positive number, got {value!r}"):
+    with pytest.raises(ValueError, match=f"{name} must be a number > 0, got {value!r}"):
         nn_cost.ad_census(left, right, 4, **{name: value})
 
 
@@ -293,11 +293,11 @@ RADIUS_5x7 = r"radius must be a positive integer smaller than the image \(H, W\)
 
 
 @pytest.mark.parametrize("call, match", [
-    (lambda a, b: ref_cost.tad_grad(a, b, 4, alpha=1.5), r"alpha must be a number in \[0, 1\], got 1\.5"),
-    (lambda a, b: ref_cost.tad_grad(a, b, 4, alpha="0.5"), r"alpha must be a number in \[0, 1\], got '0\.5'"),
-    (lambda a, b: ref_cost.tad_grad(a, b, 4, tau_color=0), "tau_color must be a positive number, got 0"),
-    (lambda a, b: ref_cost.tad_grad(a, b, 4, tau_grad=-1.0), "tau_grad must be a positive number, got -1.0"),
-    (lambda a, b: ref_cost.tad_grad(a, b, 4, tau_grad=np.inf), "tau_grad must be a positive number, got inf"),
+    (lambda a, b: ref_cost.tad_grad(a, b, 4, alpha=1.5), r"alpha must be a number >= 0 and <= 1, got 1\.5"),
+    (lambda a, b: ref_cost.tad_grad(a, b, 4, alpha="0.5"), r"alpha must be .* got '0\.5'"),
+    (lambda a, b: ref_cost.tad_grad(a, b, 4, tau_color=0), "tau_color must be a number > 0, got 0"),
+    (lambda a, b: ref_cost.tad_grad(a, b, 4, tau_grad=-1.0), "tau_grad must be a number > 0, got -1.0"),
+    (lambda a, b: ref_cost.tad_grad(a, b, 4, tau_grad=np.inf), "tau_grad must be a number > 0, got inf"),
     (lambda a, b: ref_cost.tad_grad(a, b, 8), r"max_disp must be in 1\.\.7"),
     (lambda a, b: ref_cost.census(a, b, 4, radius=0), RADIUS_5x7 + "0"),
     (lambda a, b: ref_cost.census(a, b, 4, radius=5), RADIUS_5x7 + "5"),
@@ -346,8 +346,8 @@ def test_torch_option_errors(call, match):
 @pytest.mark.parametrize("channels", [1, 3])
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_grey_is_the_channel_mean_to_the_bit(rng, channels, dtype):
-    from stereo_edu.ref.cost import _grey
+    from stereo_edu.ref.cost import to_grey
 
     image = rng.random((31, 47, channels), dtype=np.float32)
-    np.testing.assert_array_equal(_grey(image, dtype), image.mean(axis=2, dtype=dtype))
-    assert _grey(image).dtype == np.float32
+    np.testing.assert_array_equal(to_grey(image, dtype), image.mean(axis=2, dtype=dtype))
+    assert to_grey(image).dtype == np.float32

@@ -5,6 +5,7 @@ from torch import nn
 
 from stereo_edu.nn.cost_net import CostNet, cost_net_flops
 from stereo_edu.ref.cost_net import GROUPS, MULTIPLE, cost_net, table2
+from tests.helpers import randomize_batch_norms
 
 TIGHT = dict(rtol=1e-7, atol=1e-9)
 LOOSE = dict(rtol=1e-4, atol=1e-5)
@@ -14,15 +15,8 @@ def _net(rng, features=4, dtype=torch.float64):
     """A CostNet in eval mode with random weights and random, non-trivial batch-norm statistics."""
     torch.manual_seed(int(rng.integers(1 << 31)))
     net = CostNet(features).to(dtype).eval()
+    randomize_batch_norms(net, rng)
     with torch.no_grad():
-        for module in net.modules():
-            if isinstance(module, nn.BatchNorm3d):
-                n = module.num_features
-                for tensor, values in ((module.running_mean, rng.normal(0, 0.2, n)),
-                                       (module.running_var, rng.uniform(0.3, 2.0, n)),
-                                       (module.weight, rng.uniform(0.5, 1.5, n)),
-                                       (module.bias, rng.normal(0, 0.2, n))):
-                    tensor.copy_(torch.from_numpy(values))
         net.layer37.bias.fill_(0.3)
     return net
 

@@ -78,7 +78,7 @@ def test_soft_argmin_is_stable_for_large_costs():
 @pytest.mark.parametrize("temperature", [0, -1.0, np.inf, "1", True])
 def test_soft_argmin_bad_temperature(fn, temperature):
     cost = np.zeros((3, 2, 2)) if fn is soft_argmin else torch.zeros(1, 3, 2, 2)
-    with pytest.raises(ValueError, match="temperature must be a finite real number > 0"):
+    with pytest.raises(ValueError, match="temperature must be a number > 0"):
         fn(cost, temperature=temperature)
 
 
@@ -226,7 +226,7 @@ def test_lr_check_marks_inconsistent_pixels():
 
 @pytest.mark.parametrize("call, match", [
     (lambda d: lr_check(d, d[:, :-1]), r"disp_right must have shape \(3, 4\), got \(3, 3\)"),
-    (lambda d: lr_check(d, d, threshold=-1), r"threshold must be a finite real number >= 0, got -1"),
+    (lambda d: lr_check(d, d, threshold=-1), r"threshold must be a number >= 0, got -1"),
     (lambda d: lr_check(d[0], d), r"disp_left must be a \(H, W\) array"),
     (lambda d: right_disparity(d), r"cost must be a \(D, H, W\) array"),
 ])
@@ -375,9 +375,9 @@ def test_weighted_median_mask_and_step(rng):
 @pytest.mark.parametrize("kwargs, match", [
     (dict(radius=0), r"radius must be a positive integer, got 0"),
     (dict(radius=1.5), r"radius must be a positive integer, got 1\.5"),
-    (dict(gamma_c=0), r"gamma_c must be a finite real number > 0, got 0"),
-    (dict(gamma_s=-1.0), r"gamma_s must be a finite real number > 0, got -1\.0"),
-    (dict(step=np.nan), r"step must be a finite real number > 0, got nan"),
+    (dict(gamma_c=0), r"gamma_c must be a number > 0, got 0"),
+    (dict(gamma_s=-1.0), r"gamma_s must be a number > 0, got -1\.0"),
+    (dict(step=np.nan), r"step must be a number > 0, got nan"),
     (dict(mask=np.ones((5, 7))), r"mask must be a boolean array of shape \(5, 7\)"),
     (dict(mask=np.ones((5, 6), bool)), r"mask must have shape \(5, 7\), got \(5, 6\)"),
     (dict(guide=np.zeros((5, 6, 3))), r"guide has size \(5, 6\) but disp has \(H, W\) = \(5, 7\)"),
@@ -420,7 +420,7 @@ def test_remove_speckles_options():
     assert not np.isnan(remove_speckles(disp, max_size=1, max_diff=6.0)).any()
     with pytest.raises(ValueError, match="max_size must be an integer >= 0, got -1"):
         remove_speckles(disp, max_size=-1)
-    with pytest.raises(ValueError, match="max_diff must be a finite real number >= 0"):
+    with pytest.raises(ValueError, match="max_diff must be a number >= 0"):
         remove_speckles(disp, max_diff=-1.0)
 
 

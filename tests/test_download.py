@@ -16,7 +16,7 @@ from PIL import Image
 from stereo_edu.data.download import DATASETS, download, extract, fetch
 from stereo_edu.data.io import write_pfm
 from stereo_edu.data.samples import load_middlebury_scene
-from tests.test_io import CALIB
+from tests.helpers import CALIB
 
 PAYLOAD = bytes(range(256)) * 40          # 10 240 bytes
 

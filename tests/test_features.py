@@ -4,7 +4,7 @@ import torch
 
 from stereo_edu.nn.features import N_BLOCKS, ConvBN, DeconvBN, FeatureExtractor, ResidualBlock
 from stereo_edu.ref.features import feature_extractor
-from tests.test_layers import DTYPES, TIGHT, randomize, state
+from tests.helpers import DTYPES, TIGHT, randomize, state
 
 
 def _image(rng, B=2, H=13, W=21):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import stereo_edu as se
-from stereo_edu._checks import check_pair
+from stereo_edu.checks import check_pair
 from stereo_edu.pipeline import BEST_CLASSICAL, select
 from stereo_edu.ref import fused
 from stereo_edu.ref.cost import INVALID, ad_census
@@ -147,7 +147,7 @@ def test_bad_inputs(rng):
         fused.ad_census_sgm(left, right, 13)
     with pytest.raises(ValueError, match="radius"):
         fused.ad_census_sgm(left, right, 4, radius=0)
-    with pytest.raises(ValueError, match="p2 must be a finite real number >= 0.5"):
+    with pytest.raises(ValueError, match="p2 must be a number >= 0.5"):
         fused.ad_census_sgm(left, right, 4, p1=0.5, p2=0.1)
     with pytest.raises(ValueError, match="paths must be 4, 8"):
         fused.ad_census_sgm(left, right, 4, paths=3)

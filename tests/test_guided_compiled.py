@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import stereo_edu as se
-from stereo_edu.ref import _numba
 from stereo_edu.ref import aggregate as agg
+from stereo_edu.ref import impl as impl_module
 from stereo_edu.ref.disparity import wta
 
 #: float32 costs: the compiled filter, "fast" and "plain" (float64, rounded to float32 at the end)
@@ -88,7 +88,7 @@ def test_auto_is_compiled_with_numba_and_fast_without(rng, monkeypatch):
     cost, guide = rng.random((3, 9, 11)).astype(np.float32), _guide(rng, 9, 11, 3, flat=True)
     run = {impl: agg.guided(cost, guide, radius=2, impl=impl) for impl in ("auto", "compiled", "fast")}
     np.testing.assert_array_equal(run["auto"], run["compiled"])
-    monkeypatch.setattr(_numba, "available", lambda: False)            # as without numba
+    monkeypatch.setattr(impl_module, "available", lambda: False)            # as without numba
     np.testing.assert_array_equal(agg.guided(cost, guide, radius=2), run["fast"])
     with pytest.raises(ModuleNotFoundError, match="needs Numba .* impl='fast' runs without it"):
         agg.guided(cost, guide, radius=2, impl="compiled")

@@ -13,6 +13,7 @@ from stereo_edu.data.io import (
     write_kitti_disp,
     write_pfm,
 )
+from tests.helpers import CALIB
 
 # ---- PFM -----------------------------------------------------------------------------------
 
@@ -161,7 +162,7 @@ def test_16_bit_images_keep_every_level(tmp_path, rng, colour):
 
 
 def test_16_bit_pairs_score_like_their_arrays(tmp_path):
-    """The issue's check: box/AD on a 12-bit pair read from PNG files equals the same data as arrays."""
+    """Box/AD on a 12-bit pair read from PNG files equals the same data as arrays."""
     import stereo_edu as se
 
     s = se.load_sample("middlebury2001-tsukuba")
@@ -213,19 +214,6 @@ def test_read_image_makes_rgb(tmp_path):
 
 
 # ---- calib.txt -----------------------------------------------------------------------------
-
-CALIB = """cam0=[999.421 0 294.182; 0 999.421 252.932; 0 0 1]
-cam1=[999.421 0 326.96; 0 999.421 252.932; 0 0 1]
-doffs=32.778
-baseline=193.001
-width=741
-height=497
-ndisp=70
-isint=0
-vmin=7
-vmax=65
-"""
-
 
 def test_calib(tmp_path):
     (tmp_path / "calib.txt").write_text(CALIB)

@@ -9,34 +9,7 @@ from torch import nn
 
 from stereo_edu.nn.features import ConvBN, DeconvBN, ResidualBlock
 from stereo_edu.ref import layers
-
-TIGHT = dict(rtol=1e-7, atol=1e-9)      # float64 references against torch
-LOOSE = dict(rtol=1e-4, atol=1e-5)      # float32
-DTYPES = [(np.float64, torch.float64, TIGHT), (np.float32, torch.float32, LOOSE)]
-
-
-def randomize(module: nn.Module, rng) -> nn.Module:
-    """Seeded random weights and random BN running statistics, so that BN is really tested.
-
-    Conv weights are uniform with variance ``1 / fan_in``, so that activations stay of order 1
-    through the 18 layers of the extractor and float32 keeps its digits.
-    """
-    with torch.no_grad():
-        for name, tensor in list(module.named_parameters()) + list(module.named_buffers()):
-            if not tensor.is_floating_point():
-                continue
-            if "running_var" in name or "bn.weight" in name:
-                values = rng.uniform(0.5, 1.5, tensor.shape)
-            elif tensor.ndim > 1:                                   # a conv weight (out, in, *k)
-                values = rng.uniform(-1, 1, tensor.shape) * np.sqrt(3 / np.prod(tensor.shape[1:]))
-            else:                                                   # biases, BN beta, running_mean
-                values = rng.uniform(-0.5, 0.5, tensor.shape)
-            tensor.copy_(torch.from_numpy(values))
-    return module.eval()
-
-
-def state(module: nn.Module) -> dict[str, np.ndarray]:
-    return {k: v.detach().numpy() for k, v in module.state_dict().items()}
+from tests.helpers import DTYPES, TIGHT, randomize, state
 
 
 def _t(x: np.ndarray) -> torch.Tensor:

@@ -7,7 +7,7 @@ import torch
 import stereo_edu as se
 from stereo_edu.cli import main
 from stereo_edu.nn.model import ModelConfig, save_checkpoint
-from tests.test_model import _net as random_net
+from tests.helpers import assert_runs_the_network, random_net
 
 
 @pytest.fixture
@@ -20,16 +20,6 @@ def checkpoint(tmp_path, rng):
 def pair(rng):
     right = rng.integers(0, 256, (32, 64, 3), dtype=np.uint8)
     return np.roll(right, 3, axis=1), right
-
-
-def assert_runs_the_network(disp, model, pair):
-    """``disp`` (from se.match) is what ``model`` gives on the uint8 ``pair`` scaled to [0, 1]."""
-    assert disp.shape == pair[0].shape[:2] and disp.dtype == np.float32 and np.isfinite(disp).all()
-    tensors = [torch.from_numpy(im.astype(np.float32) / 255).permute(2, 0, 1)[None] for im in pair]
-    with torch.no_grad():
-        want = model(*tensors)[0].numpy()
-    np.testing.assert_allclose(disp, want, atol=1e-5)
-    assert disp.std() > 0.1
 
 
 def test_match_runs_the_checkpoint(checkpoint, pair):
@@ -89,7 +79,7 @@ def test_cli_checkpoint_flag(checkpoint, pair, tmp_path, capsys):
     *([] if torch.cuda.is_available() else [("cuda", "'cuda': torch sees no CUDA device here")]),
 ])
 def test_bad_devices_are_named(device, match):
-    from stereo_edu.learned import check_device
+    from stereo_edu.nn.checks import check_device
 
     with pytest.raises(ValueError, match=match):
         check_device(device)

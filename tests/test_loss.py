@@ -88,7 +88,7 @@ def test_numpy_loss_errors():
         ref_loss(disp, disp, True)
 
 
-# ---- the likelihood loss (issue 16)
+# ---- the likelihood loss
 
 
 def test_likelihood_loss_numpy_equals_torch(rng):

@@ -38,7 +38,7 @@ SIZES = [(200, 300, 24), (420, 640, 48)]
     ("best-classical", {"method": "best-classical"}),
 ])
 def test_classical_estimates_are_within_30_percent_of_the_measured_peak(moto, kind, kw):
-    if kind == "fused" and not se.ref._numba.available():
+    if kind == "fused" and not se.ref.impl.available():
         pytest.skip("the fused pass needs Numba")
     for h, w, D in SIZES:
         left, right = _crop(moto, h, w)
@@ -100,7 +100,7 @@ def test_a_match_that_cannot_fit_is_refused_before_it_starts(moto, monkeypatch):
 
 
 def test_a_3000x4000_pair_at_256_is_refused_on_a_24_gib_machine(monkeypatch):
-    """The issue's example: the volumes alone are 11.4 GiB each."""
+    """A phone-camera pair at 256 disparities: the volumes alone are 11.4 GiB each."""
     monkeypatch.setenv("STEREO_EDU_MEMORY", "24G")
     big = np.zeros((3000, 4000, 3), np.uint8)
     with pytest.raises(MemoryError, match=r"sgm on a 4000x3000 pair at max_disp 256 needs about \d+\.\d GiB"):

@@ -10,43 +10,12 @@ import torch
 from torch import nn
 
 import stereo_edu as se
-from stereo_edu._checks import as_image
-from stereo_edu.nn.disparity import disparity_loss
+from stereo_edu.checks import as_image
 from stereo_edu.nn.model import FORMAT, ModelConfig, StereoNet, load_checkpoint, save_checkpoint
 from stereo_edu.ref.model import AGGREGATIONS, forward
+from tests.helpers import as_batch, one_training_step, random_net, state
 
 TINY = dict(features=4, proposals=4, max_disp=16)
-
-
-def _net(rng, config: ModelConfig, dtype=torch.float64) -> StereoNet:
-    """A StereoNet in eval mode: random weights, random batch-norm statistics, a cost with some range.
-
-    Scaling layer 37 and the proposals' last layer spreads the cost over several units, so that
-    the disparity varies from pixel to pixel and a wrong step shows in it.
-    """
-    torch.manual_seed(int(rng.integers(1 << 31)))
-    net = StereoNet(config).to(dtype).eval()
-    with torch.no_grad():
-        for module in net.modules():
-            if isinstance(module, nn.BatchNorm2d | nn.BatchNorm3d):
-                n = module.num_features
-                for tensor, values in ((module.running_mean, rng.normal(0, 0.2, n)),
-                                       (module.running_var, rng.uniform(0.3, 2.0, n)),
-                                       (module.weight, rng.uniform(0.5, 1.5, n)),
-                                       (module.bias, rng.normal(0, 0.2, n))):
-                    tensor.copy_(torch.from_numpy(values))
-        net.cost_net.layer37.weight.mul_(30)
-        if net.aggregation is not None and hasattr(net.aggregation, "proposal"):
-            net.aggregation.proposal.conv_g.weight.mul_(10)
-    return net
-
-
-def _params(net):
-    return {k: v.detach().numpy() for k, v in net.state_dict().items()}
-
-
-def _torch(image: np.ndarray) -> torch.Tensor:
-    return torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1)))[None]     # (1, 3, H, W)
 
 
 def _pair(rng, H, W):
@@ -57,13 +26,13 @@ def _pair(rng, H, W):
 # ---- NumPy == torch
 
 
-def test_the_issue_check_float64(rng):
+def test_numpy_forward_equals_the_torch_network_in_float64(rng):
     cfg = ModelConfig(**TINY, aggregation="two-stream")
-    net = _net(rng, cfg)
+    net = random_net(rng, cfg)
     left, right = _pair(rng, 32, 64)
     with torch.no_grad():
-        disp = net(_torch(left), _torch(right))[0].numpy()
-    want = forward(_params(net), cfg, left, right)
+        disp = net(as_batch(left), as_batch(right))[0].numpy()
+    want = forward(state(net), cfg, left, right)
     assert disp.shape == want.shape == (32, 64) and want.dtype == np.float64
     assert np.abs(disp - want).max() < 1e-6
     np.testing.assert_allclose(disp, want, rtol=1e-7, atol=1e-9)
@@ -74,11 +43,11 @@ def test_the_issue_check_float64(rng):
                          + [("two-stream", "sum"), ("no-guidance", "sum")])
 def test_numpy_equals_torch_every_aggregation_odd_size(rng, aggregation, fusion):
     cfg = ModelConfig(**TINY, aggregation=aggregation, fusion=fusion)
-    net = _net(rng, cfg)
+    net = random_net(rng, cfg)
     left, right = _pair(rng, 17, 27)
     with torch.no_grad():
-        out = net(_torch(left), _torch(right), return_volumes=True)
-    want = forward(_params(net), cfg.to_dict(), left, right)         # a config dict works too
+        out = net(as_batch(left), as_batch(right), return_volumes=True)
+    want = forward(state(net), cfg.to_dict(), left, right)         # a config dict works too
     np.testing.assert_allclose(out["disp"][0].numpy(), want, rtol=1e-7, atol=1e-9)
     assert out["aggregated"].std() > 0.05
 
@@ -87,10 +56,10 @@ def test_numpy_equals_torch_float32_on_motorcycle(rng):
     sample = se.load_sample("motorcycle")
     left, right = sample.left[200:264, 300:428], sample.right[200:264, 300:428]       # uint8 (64, 128, 3)
     cfg = ModelConfig(**TINY)
-    net = _net(rng, cfg, torch.float32)
+    net = random_net(rng, cfg, torch.float32)
     with torch.no_grad():
-        disp = net(_torch(as_image(left)), _torch(as_image(right)))[0].numpy()
-    want = forward(_params(net), cfg, left, right)
+        disp = net(as_batch(as_image(left)), as_batch(as_image(right)))[0].numpy()
+    want = forward(state(net), cfg, left, right)
     assert want.dtype == np.float32 and disp.dtype == np.float32
     assert np.abs(disp - want).max() < 0.01
     assert disp.std() > 0.1
@@ -100,7 +69,7 @@ def test_numpy_equals_torch_float32_on_motorcycle(rng):
 
 
 def test_return_volumes_keys_and_shapes(rng):
-    net = _net(rng, ModelConfig(**TINY))
+    net = random_net(rng, ModelConfig(**TINY))
     left, right = torch.rand(2, 2, 3, 9, 20, dtype=torch.float64)
     out = net(left, right, return_volumes=True)
     assert sorted(out) == ["aggregated", "cost", "disp", "guidance", "proposals"]
@@ -120,30 +89,6 @@ def test_ablations_drop_one_stream(aggregation):
     out = net(*torch.rand(2, 1, 3, 8, 16), return_volumes=True)
     dropped = "guidance" if aggregation == "no-guidance" else "proposals"
     assert out[dropped] is None and not any(k.startswith(f"aggregation.{dropped}.") for k in net.state_dict())
-
-
-def one_training_step(rng, cfg: ModelConfig) -> tuple[StereoNet, dict]:
-    """One Adam step of a fresh network on a random batch; returns it and its state before.
-
-    Checks on the way that the loss is finite and positive and that every parameter has a
-    finite gradient (a stage cut off from the loss would have none).
-    """
-    torch.manual_seed(0)
-    net = StereoNet(cfg).train()
-    optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
-    left, right = torch.rand(2, 2, 3, 16, 24)
-    disp_gt = torch.from_numpy(rng.uniform(0, 7, (2, 16, 24)).astype(np.float32))
-    disp_gt[:, :4] = float("nan")                                    # pixels without ground truth
-    before = {k: v.clone() for k, v in net.state_dict().items()}
-    loss = disparity_loss(net(left, right), disp_gt, cfg.max_disp)
-    optimizer.zero_grad()
-    loss.backward()
-    assert torch.isfinite(loss) and loss > 0
-    grads = {k: p.grad for k, p in net.named_parameters()}
-    assert all(g is not None and torch.isfinite(g).all() for g in grads.values()), \
-        [k for k, g in grads.items() if g is None]
-    optimizer.step()
-    return net, before
 
 
 @pytest.mark.parametrize("aggregation", AGGREGATIONS)
@@ -169,14 +114,14 @@ def test_sum_fusion_starts_as_the_network_without_aggregation(rng):
 
 
 def test_gradcheck_through_the_whole_network(rng):
-    net = _net(rng, ModelConfig(features=2, proposals=2, max_disp=4))
+    net = random_net(rng, ModelConfig(features=2, proposals=2, max_disp=4))
     left = torch.from_numpy(rng.random((1, 3, 6, 7))).requires_grad_()
     right = torch.from_numpy(rng.random((1, 3, 6, 7)))
     assert torch.autograd.gradcheck(lambda x: net(x, right), (left,), eps=1e-6, atol=1e-5)
 
 
 def test_follows_dtype_and_matches_across_the_batch(rng):
-    net = _net(rng, ModelConfig(**TINY), torch.float32)
+    net = random_net(rng, ModelConfig(**TINY), torch.float32)
     left, right = torch.rand(2, 2, 3, 9, 18)
     disp = net(left, right)
     assert disp.dtype == torch.float32 and disp.device == left.device
@@ -273,7 +218,7 @@ def test_bad_pairs_are_refused_in_torch():
 
 
 def test_bad_pairs_are_refused_in_numpy(rng):
-    params = _params(StereoNet(ModelConfig(**TINY)))
+    params = state(StereoNet(ModelConfig(**TINY)))
     cfg = ModelConfig(**TINY)
     left = rng.random((8, 32, 3))
     with pytest.raises(ValueError, match=r"left and right must have the same shape, got left \(8, 32, 3\) "
@@ -297,7 +242,7 @@ def test_bad_pairs_are_refused_in_numpy(rng):
 
 def test_checkpoint_round_trip(rng, tmp_path):
     cfg = ModelConfig(**TINY, aggregation="no-proposals")
-    net = _net(rng, cfg, torch.float32)
+    net = random_net(rng, cfg, torch.float32)
     optimizer = torch.optim.Adam(net.parameters())
     net(*torch.rand(2, 1, 3, 8, 16)).mean().backward()
     optimizer.step()

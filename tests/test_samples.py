@@ -5,7 +5,7 @@ from PIL import Image
 import stereo_edu as se
 from stereo_edu.data.io import write_kitti_disp, write_pfm
 from stereo_edu.data.samples import load_kitti_frame, load_middlebury_scene
-from tests.test_io import CALIB
+from tests.helpers import write_scene
 
 
 def test_motorcycle():
@@ -67,22 +67,8 @@ def test_a_missing_bundle_is_named(monkeypatch, tmp_path):
         se.load_sample("kitti2015-000046")
 
 
-def _write_scene(folder, rng, H=6, W=9):
-    folder.mkdir()
-    for name in ("im0.png", "im1.png"):
-        Image.fromarray(rng.integers(0, 256, (H, W, 3), dtype=np.uint8)).save(folder / name)
-    disp = rng.uniform(0, 5, (H, W)).astype(np.float32)
-    disp[0, 0] = np.inf
-    write_pfm(folder / "disp0GT.pfm", disp)
-    mask = np.full((H, W), 255, np.uint8)
-    mask[0, 0], mask[1, 1] = 0, 128
-    Image.fromarray(mask).save(folder / "mask0nocc.png")
-    (folder / "calib.txt").write_text(CALIB)
-    return disp
-
-
 def test_middlebury_scene_folder(tmp_path, rng):
-    disp = _write_scene(tmp_path / "Toy", rng)
+    disp = write_scene(tmp_path / "Toy", rng)
     s = se.load_sample(tmp_path / "Toy")
     assert s.name == "Toy" and s.max_disp == 70 and s.calib.ndisp == 70
     assert np.isnan(s.disp_gt[0, 0]) and s.disp_gt[1, 2] == disp[1, 2]
@@ -94,7 +80,7 @@ def test_eth3d_scene_is_named_and_ranged_as_eth3d(tmp_path, rng):
     from stereo_edu.compare import benchmark_metrics
     from stereo_edu.data.samples import ETH3D_MAX_DISP
 
-    _write_scene(tmp_path / "electro_1l", rng, W=72)
+    write_scene(tmp_path / "electro_1l", rng, W=72)
     calib = (tmp_path / "electro_1l" / "calib.txt")
     text = calib.read_text()
     calib.write_text(text.replace("ndisp=70", "ndisp=72").replace("width=741", "width=72"))
@@ -104,7 +90,7 @@ def test_eth3d_scene_is_named_and_ranged_as_eth3d(tmp_path, rng):
 
 
 def test_middlebury_scene_missing_ground_truth(tmp_path, rng):
-    _write_scene(tmp_path / "Toy", rng)
+    write_scene(tmp_path / "Toy", rng)
     (tmp_path / "Toy" / "disp0GT.pfm").unlink()
     with pytest.raises(FileNotFoundError, match="disp0GT.pfm: no such file"):
         load_middlebury_scene(tmp_path / "Toy")
@@ -149,7 +135,7 @@ def test_iter_dataset_layouts(tmp_path, rng):
 
     (tmp_path / "mid").mkdir()
     for name in ("B", "A"):
-        _write_scene(tmp_path / "mid" / name, rng)
+        write_scene(tmp_path / "mid" / name, rng)
     (tmp_path / "mid" / "notes").mkdir()                          # not a scene: skipped
     assert [s.name for s in iter_dataset(tmp_path / "mid")] == ["A", "B"]
     assert [s.name for s in iter_dataset(tmp_path / "mid" / "A")] == ["A"]

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from stereo_edu.ref import _numba
+from stereo_edu.ref import impl as impl_module
 from stereo_edu.ref import sgm as sgm_module
 from stereo_edu.ref.cost import ad
 from stereo_edu.ref.disparity import wta
@@ -86,14 +86,14 @@ def test_auto_is_compiled_with_numba_and_fast_without(rng, monkeypatch):
     monkeypatch.setattr(sgm_module, "_sgm_fast", lambda *a: calls.append(1) or real(*a))
     auto = sgm(cost)
     assert not calls                                        # numba is a dependency: compiled
-    monkeypatch.setattr(_numba, "available", lambda: False)                   # as without numba
+    monkeypatch.setattr(impl_module, "available", lambda: False)                   # as without numba
     np.testing.assert_allclose(sgm(cost), auto, rtol=1e-5, atol=1e-6)
     assert calls == [1]
 
 
 
 def test_compiled_without_numba_says_so_and_names_the_numpy_version(monkeypatch):
-    monkeypatch.setattr(_numba, "available", lambda: False)
+    monkeypatch.setattr(impl_module, "available", lambda: False)
     with pytest.raises(ModuleNotFoundError, match="needs Numba .* impl='fast' runs without it"):
         sgm(np.zeros((2, 3, 4), np.float32), impl="compiled")
 
@@ -152,11 +152,11 @@ def test_dtypes_and_one_disparity(rng):
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    (dict(p1=-0.1), r"p1 must be a finite real number >= 0, got -0\.1"),
-    (dict(p1="a"), r"p1 must be a finite real number >= 0, got 'a'"),
-    (dict(p1=True), r"p1 must be a finite real number >= 0, got True"),
-    (dict(p1=0.2, p2=0.1), r"p2 must be a finite real number >= 0\.2, got 0\.1"),
-    (dict(p2=np.inf), r"p2 must be a finite real number >= 0\.04, got inf"),
+    (dict(p1=-0.1), r"p1 must be a number >= 0, got -0\.1"),
+    (dict(p1="a"), r"p1 must be a number >= 0, got 'a'"),
+    (dict(p1=True), r"p1 must be a number >= 0, got True"),
+    (dict(p1=0.2, p2=0.1), r"p2 must be a number >= 0\.2, got 0\.1"),
+    (dict(p2=np.inf), r"p2 must be a number >= 0\.04, got inf"),
     (dict(paths=6), r"paths must be 4, 8 or a sequence of distinct directions .*, got 6"),
     (dict(paths=[(2, 0)]), r"paths must be 4, 8 or .*, got \[\(2, 0\)\]"),
     (dict(paths=[(0, 1), (0, 1)]), r"paths must be 4, 8 or .*distinct"),

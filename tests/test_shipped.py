@@ -77,7 +77,7 @@ def test_two_stream_beats_box_aggregation_on_motorcycle(moto, box_bad2):
 
 
 def test_two_stream_beats_the_same_network_trained_without_aggregation(moto):
-    """The training issue's condition, on Motorcycle (never trained on): both through se.match, both
+    """On Motorcycle (never trained on): both through se.match, both
     trained on synthetic pairs only by one recipe."""
     assert (_bad2(moto, method="two-stream", checkpoint=SYNTHETIC_CHECKPOINT)
             < _bad2(moto, method="two-stream", checkpoint=NONE_CHECKPOINT))
@@ -127,7 +127,7 @@ def test_the_default_is_the_shipped_pair_interpolated():
 
 
 def test_the_default_beats_the_synthetic_network_on_the_held_out_synthetic_pairs():
-    """Issue 14's condition on synthetic data: the synthetic network as shipped (full soft-argmin)."""
+    """On the held-out synthetic pairs, against the synthetic network as shipped (full soft-argmin)."""
     model, ckpt = load_checkpoint(DEFAULT_CHECKPOINT)
     pairs = validation_pairs(TrainConfig.from_dict(ckpt["extra"]["train"]))
     default = validate(model, pairs)["epe"]
@@ -137,7 +137,7 @@ def test_the_default_beats_the_synthetic_network_on_the_held_out_synthetic_pairs
 
 
 def test_fine_tuning_beats_the_synthetic_network_on_motorcycle(moto):
-    """Issue 14's condition on the one real pair in the project (never trained on)."""
+    """On the one real pair of the project's tests (never trained on)."""
     synthetic = _bad2(moto, method="two-stream", checkpoint=SYNTHETIC_CHECKPOINT)
     assert _bad2(moto, method="two-stream") < synthetic - 1
 
@@ -164,7 +164,7 @@ def test_the_shipped_network_runs_at_another_disparity_range(moto):
 
 
 def test_census_windows_beat_every_classical_window_on_the_same_cost(moto):
-    """Issue 16's target on Motorcycle (never trained on): below box, guided and SGM on census."""
+    """On Motorcycle (never trained on): below box, guided and SGM on the census cost."""
     learned = _bad2(moto, method="census+two-stream")
     for method in ("box", "guided", "sgm"):
         assert learned < _bad2(moto, method=method, cost="census"), method
@@ -172,13 +172,13 @@ def test_census_windows_beat_every_classical_window_on_the_same_cost(moto):
 
 
 def test_census_windows_do_not_fall_as_the_range_grows(moto):
-    """Issue 16's range check: a wider max_disp than the scene needs costs the windows little."""
+    """A wider max_disp than the scene needs costs the windows little."""
     at = {D: _bad2(moto, method="census+two-stream", max_disp=D) for D in (64, 128)}
     assert at[128] < at[64] + 1.0
 
 
 def test_the_learned_windows_take_the_place_of_sgm_in_the_best_pipeline(moto):
-    """Issue 16's moonshot on Motorcycle (never trained on): after the learned windows of the census cost,
+    """On Motorcycle (never trained on): after the learned windows of the census cost,
     the refinements of BEST_CLASSICAL (left-right check, speckles, filling) beat the preset itself, and
     SGM on the same cost in the same pipeline."""
     pipeline = BEST_LEARNED["params"]

@@ -251,7 +251,7 @@ def test_a_fine_tuning_run_starts_from_the_weights_and_records_its_lineage(tiny_
 
 
 def test_cli_fine_tunes_on_a_small_real_folder(tiny_run, tmp_path, rng, capsys):
-    """The issue's check: a fine-tuning run from --init on real crops of a small folder."""
+    """A fine-tuning run from --init on real crops of a small folder."""
     _fake_scene(tmp_path / "real" / "a", rng, shift=3)
     _fake_scene(tmp_path / "more" / "b", rng, shift=5)
     argv = ["train", "--out", str(tmp_path / "ft"), "--init", str(tiny_run[0] / MODEL), "--steps", "2",

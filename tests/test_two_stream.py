@@ -3,6 +3,7 @@ import pytest
 import torch
 
 from stereo_edu.nn import two_stream as nts
+from stereo_edu.nn.images import to_batch
 from stereo_edu.ref import two_stream as ts
 
 TIGHT = dict(rtol=1e-7, atol=1e-9)      # float64 references against torch
@@ -33,10 +34,6 @@ def _t_cost(cost):
     return torch.from_numpy(np.ascontiguousarray(cost))[None]                   # (1, D, H, W)
 
 
-def _t_image(image):
-    return torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1)))[None]   # (1, 3, H, W)
-
-
 def _max_loops(P, G):
     """max_g P(g, d, h, w) * G(g, h, w), cell by cell."""
     n_g, n_d, n_h, n_w = P.shape
@@ -65,7 +62,7 @@ def test_proposal_stream_matches_numpy(rng, dtype, tol):
 def test_guidance_stream_matches_numpy_and_sums_to_one(rng, dtype, tol):
     net = _randomise(nts.GuidanceStream(4, 5)).to(dtype)
     _, image = _inputs(rng, np.float64 if dtype == torch.float64 else np.float32)
-    got = net(_t_image(image))[0].detach().numpy()
+    got = net(to_batch(image))[0].detach().numpy()
     want = ts.guidance(_params(net), image, prefix="")
     assert got.shape == want.shape == (4, H, W) and want.dtype == image.dtype
     np.testing.assert_allclose(got, want, **tol)
@@ -104,10 +101,10 @@ def test_fuse_sum_of_copies_is_the_copy_whatever_the_guidance(rng):
     cost, image = _inputs(rng)
     net = _randomise(nts.TwoStream(3, 4, fusion="sum")).double()
     net.proposal.reset_identity()
-    torch.testing.assert_close(net(_t_cost(cost), _t_image(image)), _t_cost(cost))
+    torch.testing.assert_close(net(_t_cost(cost), to_batch(image)), _t_cost(cost))
     max_net = _randomise(nts.TwoStream(3, 4)).double()
     max_net.proposal.reset_identity()                    # the max of the same copies scales them
-    assert not torch.allclose(max_net(_t_cost(cost), _t_image(image)), _t_cost(cost))
+    assert not torch.allclose(max_net(_t_cost(cost), to_batch(image)), _t_cost(cost))
 
 
 @pytest.mark.parametrize("fusion", ts.FUSIONS)
@@ -116,7 +113,7 @@ def test_fuse_sum_of_copies_is_the_copy_whatever_the_guidance(rng):
 def test_two_stream_matches_numpy_in_every_mode(rng, mode, fusion, dtype, tol):
     net = _randomise(nts.TwoStream(3, 4, mode=mode, fusion=fusion)).to(dtype)
     cost, image = _inputs(rng, np.float64 if dtype == torch.float64 else np.float32)
-    got = net(_t_cost(cost), _t_image(image))[0].detach().numpy()
+    got = net(_t_cost(cost), to_batch(image))[0].detach().numpy()
     want = ts.two_stream(_params(net), cost, image, mode=mode, fusion=fusion)
     assert want.shape == (D, H, W) and want.dtype == cost.dtype
     np.testing.assert_allclose(got, want, **tol)
@@ -126,14 +123,14 @@ def test_two_stream_prefix_reads_a_nested_state_dict(rng):
     outer = torch.nn.Module()
     outer.aggregation = _randomise(nts.TwoStream(3, 4)).double()
     cost, image = _inputs(rng)
-    want = outer.aggregation(_t_cost(cost), _t_image(image))[0].detach().numpy()
+    want = outer.aggregation(_t_cost(cost), to_batch(image))[0].detach().numpy()
     got = ts.two_stream(_params(outer), cost, image, prefix="aggregation.")
     np.testing.assert_allclose(got, want, **TIGHT)
 
 
 def test_modes_and_streams(rng):
     cost, image = _inputs(rng)
-    c, i = _t_cost(cost), _t_image(image)
+    c, i = _t_cost(cost), to_batch(image)
     net = _randomise(nts.TwoStream(3, 4)).double()
     out, P, Gw = net(c, i, return_streams=True)
     assert P.shape == (1, 3, D, H, W) and Gw.shape == (1, 3, H, W)

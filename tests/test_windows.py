@@ -1,4 +1,4 @@
-"""Classical windows as the proposals of the learned aggregation (issue 16): NumPy == torch, gradients,
+"""Classical windows as the proposals of the learned aggregation: NumPy == torch, gradients,
 properties, the local soft-argmin, the config and its errors."""
 
 import numpy as np
@@ -13,7 +13,7 @@ from stereo_edu.nn.two_stream import GuidanceStream
 from stereo_edu.ref import disparity as ref_disparity
 from stereo_edu.ref import windows as ref_windows
 from stereo_edu.ref.model import forward
-from tests.test_model import _params, _torch, one_training_step
+from tests.helpers import as_batch, one_training_step, state
 
 WINDOWS = ("box:1", "box:3", "guided:2", "guided:40")       # guided:40 is cut to the image
 SMALL = dict(max_disp=8, guidance_width=6, aggregation="two-stream", fusion="sum", proposal_stream="windows",
@@ -40,7 +40,7 @@ def test_proposals_and_confidence_numpy_equal_torch_float64(rng):
     cost = rng.random((7, 20, 30))
     image = rng.random((20, 30, 3)).astype(np.float32).astype(np.float64)   # the guided guide is float32
     want = ref_windows.window_proposals(cost, image, WINDOWS)
-    got = nn_windows.window_proposals(torch.from_numpy(cost)[None], _torch(image), WINDOWS)[0].numpy()
+    got = nn_windows.window_proposals(torch.from_numpy(cost)[None], as_batch(image), WINDOWS)[0].numpy()
     assert want.shape == (4, 7, 20, 30) and want.dtype == np.float64
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
     conf = ref_windows.confidence(want)
@@ -73,15 +73,15 @@ def test_stream_numpy_equals_torch(rng):
     cost = rng.random((7, 20, 30))
     image = rng.random((20, 30, 3)).astype(np.float32).astype(np.float64)   # the guided guide is float32
     net = _stream()
-    params = {f"aggregation.{k}": v for k, v in _params(net).items()}
+    params = {f"aggregation.{k}": v for k, v in state(net).items()}
     want = ref_windows.window_stream(params, cost, image, windows=WINDOWS, prefix="aggregation.")
     with torch.no_grad():
-        out, P, Gw = net(torch.from_numpy(cost)[None], _torch(image), return_streams=True)
+        out, P, Gw = net(torch.from_numpy(cost)[None], as_batch(image), return_streams=True)
     np.testing.assert_allclose(out[0].numpy(), want, rtol=0, atol=1e-12)
     assert Gw.max(dim=1).values.mean() > 0.3 and Gw.std() > 0.05     # not uniform (1 / G = 0.25)
     net32 = _stream(dtype=torch.float32)                        # float32: loose
     with torch.no_grad():
-        out32 = net32(torch.from_numpy(cost).float()[None], _torch(image).float())
+        out32 = net32(torch.from_numpy(cost).float()[None], as_batch(image).float())
     np.testing.assert_allclose(out32[0].numpy(), want, rtol=0, atol=1e-4)
 
 
@@ -94,8 +94,8 @@ def test_model_numpy_equals_torch_float64(rng, cost):
         net.aggregation.guidance.conv3.weight.mul_(20)
     left, right = _pair(rng)
     with torch.no_grad():
-        out = net(_torch(left), _torch(right), return_volumes=True)
-    want = forward(_params(net), cfg, left, right)
+        out = net(as_batch(left), as_batch(right), return_volumes=True)
+    want = forward(state(net), cfg, left, right)
     assert want.dtype == np.float64 and out["disp"].std() > 0.1
     assert np.abs(out["disp"][0].numpy() - want).max() < 1e-6
     assert set(out) == {"disp", "cost", "aggregated", "proposals", "guidance"}
@@ -133,7 +133,7 @@ def test_a_constant_cost_stays_constant(rng):
     image = rng.random((20, 30, 3)).astype(np.float32).astype(np.float64)   # the guided guide is float32
     net = _stream()
     with torch.no_grad():
-        out = net(torch.full((1, 5, 20, 30), 0.375, dtype=torch.float64), _torch(image))
+        out = net(torch.full((1, 5, 20, 30), 0.375, dtype=torch.float64), as_batch(image))
     assert (out - 0.375).abs().max() < 1e-12
 
 
@@ -145,7 +145,7 @@ def test_a_shift_by_k_gives_k(rng):
     torch.manual_seed(0)
     net = StereoNet(cfg).eval()
     with torch.no_grad():
-        disp = net(_torch(left).float() / 255, _torch(right).float() / 255)[0].numpy()
+        disp = net(as_batch(left).float() / 255, as_batch(right).float() / 255)[0].numpy()
     assert np.abs(disp[4:-4, 8:-4] - 3).max() < 0.05
 
 

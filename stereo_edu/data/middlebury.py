@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from .io import read_middlebury_disp, read_nonocc_mask, read_pair
-from .samples import StereoSample, _sample
+from .stereo_sample import StereoSample, make_sample
 
-__all__ = ["load_middlebury_classic"]
+__all__ = ["load_middlebury_classic", "classic_layout"]
 
 
 @dataclass(frozen=True)
@@ -60,7 +60,7 @@ def _find(folder: Path, stems, exts) -> Path | None:
     return next((folder / (s + e) for s in stems for e in exts if (folder / (s + e)).is_file()), None)
 
 
-def _classic_layout(folder: Path):
+def classic_layout(folder: Path):
     """``(layout, left path, ground-truth path)`` of the first layout that matches, else None."""
     for layout in _CLASSIC:
         left = _find(folder, (layout.left,), _IMAGE_EXT)
@@ -196,7 +196,7 @@ def load_middlebury_classic(folder, *, scale: float | None = None) -> StereoSamp
         raise FileNotFoundError(f"{folder}: no such folder")
     if scale is not None and not scale > 0:
         raise ValueError(f"scale must be positive, got {scale!r}")
-    found = _classic_layout(folder)
+    found = classic_layout(folder)
     if found is None:
         raise ValueError(f"{folder}: not a Middlebury 2001-2006 scene folder; expected one of: "
                          + "; ".join(layout.expected() for layout in _CLASSIC)
@@ -216,4 +216,4 @@ def load_middlebury_classic(folder, *, scale: float | None = None) -> StereoSamp
         raise ValueError(f"{folder / 'nonocc.png'}: mask {nonocc.shape} and ground truth {disp_gt.shape} "
                          "differ in size")
     max_disp = max(stated, int(np.ceil(np.nanmax(disp_gt))) + 1)
-    return _sample(f"{dataset}/{folder.name}", left, right, disp_gt, nonocc, max_disp, None)
+    return make_sample(f"{dataset}/{folder.name}", left, right, disp_gt, nonocc, max_disp, None)

@@ -13,7 +13,6 @@ and 2006 scenes) and :func:`load_kitti_frame` (KITTI 2012 / 2015 training);
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +26,8 @@ from .io import (
     read_pair,
     read_pfm,
 )
+from .middlebury import classic_layout, load_middlebury_classic
+from .stereo_sample import StereoSample, make_sample
 
 __all__ = ["BUNDLED", "StereoSample", "load_sample", "load_middlebury_scene", "load_middlebury_classic",
            "load_kitti_frame", "load_sceneflow_pair", "sample_files", "sample_names", "iter_dataset",
@@ -34,61 +35,6 @@ __all__ = ["BUNDLED", "StereoSample", "load_sample", "load_middlebury_scene", "l
 
 #: The bundled real pairs: ``data/samples/`` of the repository (not in an installed wheel).
 BUNDLED = Path(__file__).resolve().parents[2] / "data" / "samples"
-
-
-def load_middlebury_classic(folder, *, scale: float | None = None) -> StereoSample:
-    """One Middlebury 2001-2006 scene folder: :func:`stereo_edu.data.middlebury.load_middlebury_classic`."""
-    from .middlebury import load_middlebury_classic as load
-
-    return load(folder, scale=scale)
-
-
-@dataclass(frozen=True, eq=False)
-class StereoSample:
-    """A rectified pair with its left-view ground truth.
-
-    Attributes
-    ----------
-    name : str
-    left, right : (H, W, 3) uint8 ndarray
-    disp_gt : (H, W) float32 ndarray
-        Left-view disparity in pixels, NaN where unknown.
-    valid : (H, W) bool ndarray
-        Where ``disp_gt`` is known.
-    nonocc : (H, W) bool ndarray or None
-        Where the left pixel is also visible in the right view.
-    max_disp : int
-        Number of disparity hypotheses to search (``0 .. max_disp - 1``).
-    calib : Calib or None
-    """
-
-    name: str
-    left: np.ndarray
-    right: np.ndarray
-    disp_gt: np.ndarray
-    valid: np.ndarray
-    nonocc: np.ndarray | None
-    max_disp: int
-    calib: Calib | None = None
-
-    def __repr__(self) -> str:
-        H, W = self.disp_gt.shape
-        return (f"StereoSample({self.name!r}, {H}x{W}, max_disp={self.max_disp}, "
-                f"valid={self.valid.mean():.1%}, nonocc={'yes' if self.nonocc is not None else 'no'}, "
-                f"calib={'yes' if self.calib is not None else 'no'})")
-
-
-def _sample(name, left, right, disp_gt, nonocc, max_disp, calib) -> StereoSample:
-    disp_gt = np.where(np.isfinite(disp_gt), disp_gt, np.nan).astype(np.float32)
-    if left.shape != right.shape or left.shape[:2] != disp_gt.shape:
-        raise ValueError(f"{name}: left {left.shape}, right {right.shape} and "
-                         f"ground truth {disp_gt.shape} differ in size")
-    valid = np.isfinite(disp_gt)
-    if not valid.any():
-        raise ValueError(f"{name}: no pixel has ground truth")
-    if nonocc is not None:
-        nonocc = nonocc & valid
-    return StereoSample(name, left, right, disp_gt, valid, nonocc, int(max_disp), calib)
 
 
 def _motorcycle() -> StereoSample:
@@ -107,7 +53,7 @@ def _motorcycle() -> StereoSample:
     )
     # No occlusion mask ships with this pair: derive it from the ground truth.
     nonocc = ~occlusion_mask(disp_gt)
-    return _sample("motorcycle", left, right, disp_gt, nonocc, 64, calib)
+    return make_sample("motorcycle", left, right, disp_gt, nonocc, 64, calib)
 
 
 #: The bundled pairs: name -> (path below BUNDLED, loader of that path).
@@ -171,9 +117,7 @@ def load_sample(name: str) -> StereoSample:
     path = Path(name)
     if path.is_dir() and (path / "im0.png").is_file() and (path / "disp0GT.pfm").is_file():
         return load_middlebury_scene(path)
-    from .middlebury import _classic_layout
-
-    if path.is_dir() and _classic_layout(path) is not None:
+    if path.is_dir() and classic_layout(path) is not None:
         return load_middlebury_classic(path)
     if path.is_dir() and (path / "im0.png").is_file():
         return load_middlebury_scene(path)                  # says which MiddEval3 file is missing
@@ -214,8 +158,8 @@ def load_middlebury_scene(folder) -> StereoSample:
         raise ValueError(f"{folder / 'disp0GT.pfm'}: no pixel has ground truth (every value is inf or NaN)")
     max_disp = calib.ndisp if calib is not None else int(np.ceil(finite.max())) + 1
     if calib is not None and calib.ndisp >= calib.width:     # ETH3D's files put the width there
-        return _sample(f"eth3d/{folder.name}", left, right, disp_gt, nonocc, ETH3D_MAX_DISP, calib)
-    return _sample(folder.name, left, right, disp_gt, nonocc, max_disp, calib)
+        return make_sample(f"eth3d/{folder.name}", left, right, disp_gt, nonocc, ETH3D_MAX_DISP, calib)
+    return make_sample(folder.name, left, right, disp_gt, nonocc, max_disp, calib)
 
 
 # --------------------------------------------------------------------------- Middlebury 2001-2006
@@ -264,7 +208,7 @@ def load_kitti_frame(root, frame: str | int = 0, *, max_disp: int = 192) -> Ster
     else:
         disp_gt = read_kitti_disp(noc)
         nonocc = np.isfinite(disp_gt)
-    return _sample(f"{version}/{name}", left, right, disp_gt, nonocc, max_disp, None)
+    return make_sample(f"{version}/{name}", left, right, disp_gt, nonocc, max_disp, None)
 
 
 _MAX_DEPTH = 4          # how deep iter_dataset looks for scene folders
@@ -298,19 +242,17 @@ def load_sceneflow_pair(folder) -> StereoSample:
     finite = disp_gt[np.isfinite(disp_gt)]
     if finite.size == 0:
         raise ValueError(f"{folder / 'disp.pfm'}: no finite disparity")
-    return _sample(folder.name, left, right, disp_gt, None, int(np.ceil(finite.max())) + 1, None)
+    return make_sample(folder.name, left, right, disp_gt, None, int(np.ceil(finite.max())) + 1, None)
 
 
 def _scene_kind(folder: Path) -> str | None:
     """``"middeval3"``, ``"sceneflow"``, ``"classic"`` or ``"kitti"`` for a folder with pairs and ground
     truth, else None."""
-    from .middlebury import _classic_layout
-
     if (folder / "im0.png").is_file() and (folder / "disp0GT.pfm").is_file():
         return "middeval3"
     if all((folder / f).is_file() for f in ("left.png", "right.png", "disp.pfm")):
         return "sceneflow"
-    if _classic_layout(folder) is not None:
+    if classic_layout(folder) is not None:
         return "classic"
     kitti = _kitti_frames(folder)
     return "kitti" if kitti is not None and kitti[1] else None

@@ -10,9 +10,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from .._checks import check_radius
-from ..ref.aggregate import _check_eps
-from ._checks import check_cost
+from ..checks import check_number, check_radius
+from .checks import check_cost
 
 __all__ = ["box", "guided"]
 
@@ -33,10 +32,8 @@ def _mean(x: torch.Tensor, radius: int) -> torch.Tensor:
     """Mean over the in-image part of each ``(2 r + 1)``-square window, channel by channel.
 
     Separable: a row mean, then a column mean, each dividing by its in-image
-    count, whose product is the window's.  ``avg_pool2d`` adds ``k^2`` values
-    per output: on a (1, 64, 500, 741) volume on 2 CPU cores the two passes
-    take 0.38 s at r = 9 against 1.8 s for one square pass (0.53 s against
-    0.32 s at r = 4).
+    count, whose product is the window's; one square ``avg_pool2d`` would add
+    ``k^2`` values per output instead of ``2 k``.
     """
     k = 2 * radius + 1
     x = F.avg_pool2d(x, (1, k), stride=1, padding=(0, radius), count_include_pad=False)
@@ -146,7 +143,8 @@ def guided(cost: torch.Tensor, guide: torch.Tensor, *, radius: int = 9, eps: flo
     """
     check_cost(cost)
     _check_guide(guide, cost)
-    radius, eps = check_radius(radius, cost.shape[2:]), _check_eps(eps)
+    radius = check_radius(radius, cost.shape[2:])
+    eps = check_number("eps", eps, 0, hint=" (a variance, e.g. 1e-4)")
     B, D, H, W = cost.shape
     C = guide.shape[1]
     g64 = guide.to(torch.float64)                                        # guide statistics in float64

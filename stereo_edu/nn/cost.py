@@ -12,9 +12,10 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from .._checks import check_max_disp, check_radius
-from ..ref.cost import AD_CENSUS_LAMBDAS, INVALID, _check_number, _window_offsets, ad_census_scale
-from ._checks import check_pair
+from ..checks import check_max_disp, check_number, check_radius
+from ..ref.cost import AD_CENSUS_LAMBDAS, INVALID, ad_census_scale, window_offsets
+from .checks import check_pair
+from .volume import feature_volume  # the deep pipeline's cost stage, the feature volume
 
 __all__ = ["ad", "census", "ad_census", "feature_volume"]
 
@@ -68,7 +69,7 @@ def _census_bits(image: torch.Tensor, radius: int) -> torch.Tensor:
     grey = image.mean(dim=1)                                     # (B, H, W)
     padded = F.pad(grey, (r, r, r, r), value=float("inf"))      # (B, H + 2r, W + 2r): out of image, bit 0
     return torch.stack(
-        [padded[:, r + dy: r + dy + H, r + dx: r + dx + W] < grey for dy, dx in _window_offsets(r)], dim=1
+        [padded[:, r + dy: r + dy + H, r + dx: r + dx + W] < grey for dy, dx in window_offsets(r)], dim=1
     ).to(torch.uint8)
 
 
@@ -160,8 +161,8 @@ def ad_census(left: torch.Tensor, right: torch.Tensor, max_disp: int, *, radius:
     >>> cost[0, :, 2, 3:10].argmin(dim=0).tolist(), cost[0, 3, 2, 0].item()
     ([2, 2, 2, 2, 2, 2, 2], 1.0)
     """
-    lambda_census = _check_number(lambda_census, "lambda_census", 0)     # the reference's checks
-    lambda_ad = _check_number(lambda_ad, "lambda_ad", 0)
+    lambda_census = check_number("lambda_census", lambda_census, 0)     # the reference's checks
+    lambda_ad = check_number("lambda_ad", lambda_ad, 0)
     census_term = census(left, right, max_disp, radius=radius)
     ad_term = ad(left, right, max_disp)
     cost = (1 - torch.exp(-census_term / lambda_census)) + (1 - torch.exp(-ad_term / lambda_ad))
@@ -169,7 +170,3 @@ def ad_census(left: torch.Tensor, right: torch.Tensor, max_disp: int, *, radius:
     D, W = cost.shape[1], cost.shape[-1]
     invalid = torch.arange(W, device=cost.device) < torch.arange(D, device=cost.device)[:, None]   # (D, W)
     return torch.where(invalid[:, None, :], INVALID, cost.clamp(max=1.0))
-
-
-# The deep pipeline's cost stage, the shift-and-concatenate feature volume, lives in volume.py.
-from .volume import feature_volume  # noqa: E402

@@ -13,7 +13,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..ref.cost_net import _check_features, _check_size, _padded_size, cost_net_flops
+from ..ref.cost_net import check_features, check_size, cost_net_flops, padded_size
 from .features import ConvBN, DeconvBN
 
 __all__ = ["CostNet", "cost_net_flops"]
@@ -71,7 +71,7 @@ class CostNet(nn.Module):
 
     def __init__(self, features: int = 32):
         super().__init__()
-        c = self.features = _check_features(features)
+        c = self.features = check_features(features)
         self.layer19 = ConvBN(2 * c, c, dims=3)
         self.layer20 = ConvBN(c, c, dims=3)
         self.layer21 = ConvBN(2 * c, 2 * c, stride=2, dims=3)
@@ -126,8 +126,8 @@ class CostNet(nn.Module):
         """
         self._check_volume(volume)
         B, C, D2, H2, W2 = volume.shape
-        D, H, W = _check_size(size, (D2, H2, W2))
-        pd, ph, pw = (p - n for p, n in zip(_padded_size((D2, H2, W2)), (D2, H2, W2), strict=True))
+        D, H, W = check_size(size, (D2, H2, W2))
+        pd, ph, pw = (p - n for p, n in zip(padded_size((D2, H2, W2)), (D2, H2, W2), strict=True))
         x = F.pad(volume, (0, pw, 0, ph, 0, pd)) if pd or ph or pw else volume  # (B, 2F, D2', H2', W2')
         x20 = self.layer20(self.layer19(x))                          # (B, F, D2', H2', W2')
         x21 = self.layer21(x)                                        # (B, 2F, D2'/2, ...): from the volume

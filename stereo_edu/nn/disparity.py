@@ -6,11 +6,11 @@ in the dtype and on the device of the cost.
 
 from __future__ import annotations
 
-import math
 import numbers
 
 import torch
 
+from ..checks import check_number
 from ..ref.disparity import check_window_radius
 
 __all__ = ["soft_argmin", "local_soft_argmin", "disparity_loss", "likelihood_loss"]
@@ -55,9 +55,7 @@ def soft_argmin(cost: torch.Tensor, *, temperature: float = 1.0) -> torch.Tensor
         raise ValueError(f"cost must be a (B, D, H, W) tensor, got {shape}")
     if not cost.is_floating_point():
         raise ValueError(f"cost must be a float tensor, got dtype {cost.dtype}")
-    ok = isinstance(temperature, numbers.Real) and not isinstance(temperature, bool)
-    if not ok or not math.isfinite(temperature) or temperature <= 0:
-        raise ValueError(f"temperature must be a finite real number > 0, got {temperature!r}")
+    temperature = check_number("temperature", temperature, 0)
     B, D, H, W = cost.shape
     prob = torch.softmax(cost * (-1 / temperature), dim=1)              # (B, D, H, W)
     d = torch.arange(D, dtype=cost.dtype, device=cost.device).view(1, D, 1, 1)

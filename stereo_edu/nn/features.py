@@ -15,7 +15,7 @@ import torch
 from torch import nn
 
 from ..ref.features import N_BLOCKS, check_features
-from ._checks import check_image
+from .checks import check_image
 
 __all__ = ["ConvBN", "DeconvBN", "ResidualBlock", "FeatureExtractor", "N_BLOCKS"]
 

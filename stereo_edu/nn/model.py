@@ -15,6 +15,7 @@ in :mod:`stereo_edu.ref.model` (plain Python, shared with the NumPy twin
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import re
@@ -24,10 +25,11 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from .._checks import check_max_disp
+from ..checks import check_max_disp
 from ..ref.model import AGGREGATIONS, COSTS, INITIAL_COST_SCALE, TWO_STREAM_MODES, ModelConfig, as_config
-from ._checks import check_pair
+from ..ref.model import FILTERS as REF_FILTERS
 from .aggregate import box, guided
+from .checks import check_pair
 from .cost import ad, ad_census, census
 from .cost_net import CostNet
 from .disparity import local_soft_argmin, soft_argmin
@@ -36,8 +38,17 @@ from .two_stream import TwoStream
 from .volume import feature_volume
 from .windows import WindowStream
 
-__all__ = ["AGGREGATIONS", "COSTS", "FORMAT", "ModelConfig", "StereoNet", "save_checkpoint",
+__all__ = ["AGGREGATIONS", "COSTS", "FILTERS", "FORMAT", "ModelConfig", "StereoNet", "save_checkpoint",
            "load_checkpoint"]
+
+#: Twin of :data:`stereo_edu.ref.model.FILTERS`: the fixed filters of C0, batched.
+FILTERS = {
+    "none": lambda cost, left, config: cost,
+    "box": lambda cost, left, config: box(cost, radius=config.box_radius),
+    "guided": lambda cost, left, config: guided(cost, left, radius=config.guided_radius,
+                                                eps=config.guided_eps),
+}
+assert FILTERS.keys() == REF_FILTERS.keys(), "nn.model.FILTERS and ref.model.FILTERS name the same filters"
 
 #: The ``"format"`` entry of a checkpoint written by :func:`save_checkpoint`.
 FORMAT = "stereo_edu.checkpoint/1"
@@ -124,6 +135,16 @@ class StereoNet(nn.Module):
         else:
             self.aggregation = None
 
+    def with_max_disp(self, max_disp: int) -> StereoNet:
+        """This network, or a copy of it that searches ``max_disp`` disparities: the weights do not
+        depend on the range, so a network trained at one ``max_disp`` runs at any other."""
+        if self.config.max_disp == max_disp:
+            return self
+        param = next(self.parameters())
+        resized = StereoNet(dataclasses.replace(self.config, max_disp=max_disp)).to(param.device, param.dtype)
+        resized.load_state_dict(self.state_dict())
+        return resized.train(self.training)
+
     def extra_repr(self) -> str:
         return f"config={self.config}"
 
@@ -133,11 +154,7 @@ class StereoNet(nn.Module):
         if self.aggregation is not None:
             aggregated, proposals, guidance = self.aggregation(cost, left, return_streams=True)
             return aggregated, {"proposals": proposals, "guidance": guidance}
-        if cfg.aggregation == "box":
-            return box(cost, radius=cfg.box_radius), {}
-        if cfg.aggregation == "guided":
-            return guided(cost, left, radius=cfg.guided_radius, eps=cfg.guided_eps), {}
-        return cost, {}                                                   # "none"
+        return FILTERS[cfg.aggregation](cost, left, cfg), {}
 
     def _classical_cost(self, left: torch.Tensor, right: torch.Tensor, max_disp: int) -> torch.Tensor:
         """The unscaled classical cost ``(B, D, H, W)`` in [0, 1], 1.0 where ``x - d < 0``."""

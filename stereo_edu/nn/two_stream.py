@@ -14,13 +14,14 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from ..ref.two_stream import FUSIONS, MODES, check_fusion, check_mode, check_positive
-from ._checks import check_cost, check_image
+from ..checks import check_positive_int
+from ..ref.two_stream import FUSIONS, MODES, check_fusion, check_mode
+from .checks import check_cost, check_image
 
 __all__ = ["ProposalStream", "GuidanceStream", "TwoStream", "fuse", "MODES", "FUSIONS"]
 
 
-def _check_cost_image(cost, image) -> None:
+def check_cost_image(cost, image) -> None:
     check_cost(cost)
     check_image(image)
     B, D, H, W = cost.shape
@@ -76,7 +77,7 @@ class ProposalStream(nn.Module):
 
     def __init__(self, proposals: int = 8):
         super().__init__()
-        G = check_positive(proposals, "proposals")
+        G = check_positive_int("proposals", proposals)
         self.conv_d = nn.Conv3d(1, G, (3, 1, 1), padding=(1, 0, 0))
         self.conv_h = nn.Conv3d(G, G, (1, 3, 1), padding=(0, 1, 0))
         self.conv_w = nn.Conv3d(G, G, (1, 1, 3), padding=(0, 0, 1))
@@ -196,7 +197,7 @@ class GuidanceStream(nn.Module):
 
     def __init__(self, proposals: int = 8, width: int = 16, extra: int = 0):
         super().__init__()
-        G, width = check_positive(proposals, "proposals"), check_positive(width, "width")
+        G, width = check_positive_int("proposals", proposals), check_positive_int("width", width)
         if isinstance(extra, bool) or not isinstance(extra, int) or extra < 0:
             raise ValueError(f"extra must be an int >= 0 (more input channels), got {extra!r}")
         self.extra = extra
@@ -336,8 +337,8 @@ class TwoStream(nn.Module):
         super().__init__()
         self.mode = check_mode(mode)
         self.fusion = check_fusion(fusion)
-        self.proposals = check_positive(proposals, "proposals")
-        width = check_positive(width, "width")
+        self.proposals = check_positive_int("proposals", proposals)
+        width = check_positive_int("width", width)
         if mode != "no-proposals":
             self.proposal = ProposalStream(proposals)
         if mode != "no-guidance":
@@ -345,7 +346,7 @@ class TwoStream(nn.Module):
 
     def forward(self, cost: torch.Tensor, image: torch.Tensor, *, return_streams: bool = False):
         # cost: (B, D, H, W), image: (B, 3, H, W) -> aggregated (B, D, H, W)
-        _check_cost_image(cost, image)
+        check_cost_image(cost, image)
         B, D, H, W = cost.shape
         Gw = self.guidance(image) if self.mode != "no-guidance" else None          # (B, G, H, W)
         slice_bytes = B * self.proposals * H * W * cost.element_size()

@@ -9,8 +9,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from .._checks import check_max_disp
-from ..ref.volume import _check_wrap
+from ..checks import check_bool, check_max_disp
 
 __all__ = ["feature_volume"]
 
@@ -78,7 +77,7 @@ def feature_volume(feat_left: torch.Tensor, feat_right: torch.Tensor, max_disp: 
     _check_features(feat_left, feat_right)
     B, C, H, W = feat_left.shape
     max_disp = check_max_disp(max_disp, W)
-    wrap = _check_wrap(wrap)
+    wrap = check_bool("wrap", wrap)
     slices = []
     for d in range(max_disp):
         if wrap:

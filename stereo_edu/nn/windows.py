@@ -15,7 +15,7 @@ from torch import nn
 
 from ..ref.windows import GUIDED_EPS, MARGIN_SCALE, WINDOWS, parse_windows
 from .aggregate import box, guided
-from .two_stream import GuidanceStream, _check_cost_image, fuse
+from .two_stream import GuidanceStream, check_cost_image, fuse
 
 __all__ = ["WindowStream", "window_proposals", "confidence", "WINDOWS"]
 
@@ -41,7 +41,7 @@ def window_proposals(cost: torch.Tensor, image: torch.Tensor, windows=WINDOWS) -
     >>> P.shape, bool((P - 0.5).abs().max() < 1e-6)
     (torch.Size([1, 2, 2, 5, 6]), True)
     """
-    _check_cost_image(cost, image)
+    check_cost_image(cost, image)
     specs = parse_windows(windows)
     B, D, H, W = cost.shape
     limit = min(H, W) - 1
@@ -69,9 +69,7 @@ def _proposals_by_the_references(cost: torch.Tensor, image: torch.Tensor, specs,
     """The same proposals by :mod:`stereo_edu.ref.aggregate`'s compiled box and guided filters.
 
     Where nothing needs a gradient the library's classical kernels serve, several times faster
-    than torch's pooling: on the Motorcycle census volume (D = 64) the
-    default windows take about 1 s this way, against 10 s or so with the torch twins.  They
-    agree to float32 rounding (the tests hold them within 1e-5).
+    than torch's pooling.  They agree to float32 rounding (the tests hold them within 1e-5).
     """
     from ..ref.aggregate import box as ref_box
     from ..ref.aggregate import guided as ref_guided
@@ -155,7 +153,7 @@ class WindowStream(nn.Module):
 
     def forward(self, cost: torch.Tensor, image: torch.Tensor, *, return_streams: bool = False):
         # cost: (B, D, H, W), image: (B, 3, H, W) -> aggregated (B, D, H, W)
-        _check_cost_image(cost, image)
+        check_cost_image(cost, image)
         P = window_proposals(cost, image, self.windows)                        # (B, G, D, H, W)
         Gw = self.guidance(image, confidence(P))                               # (B, G, H, W)
         out = fuse(P, Gw, "sum")

@@ -14,16 +14,17 @@ image, the mean over the colour channels.
 
 from __future__ import annotations
 
-import numbers
-
 import cv2
 import numpy as np
 
-from .._checks import as_image, check_max_disp, check_pair, check_radius
-from ._numba import resolve
+from ..checks import as_image, check_max_disp, check_number, check_pair, check_radius
+from .impl import resolve
+from .volume import feature_volume  # the deep pipeline's cost stage, the feature volume
 
-__all__ = ["AD_INVALID", "INVALID", "ZNCC_EPS", "AD_CENSUS_LAMBDAS", "ad", "tad_grad", "census_transform",
-           "census", "zncc", "ad_census", "ad_census_scale", "feature_volume"]
+__all__ = ["COSTS", "AD_INVALID", "INVALID", "ZNCC_EPS", "AD_CENSUS_LAMBDAS", "ad", "tad_grad",
+           "census_transform", "census", "zncc", "ad_census", "ad_census_scale", "feature_volume",
+           "to_grey", "window_offsets", "census_words", "hamming_table", "rho", "ad_volume", "census_volume",
+           "ad_census_volume"]
 
 #: Cost of AD where ``x - d < 0``: the largest AD of images in [0, 1].
 AD_INVALID = 1.0
@@ -39,17 +40,7 @@ ZNCC_EPS = 1e-5
 AD_CENSUS_LAMBDAS = (0.3, 0.1)
 
 
-def _check_number(value, name: str, lo: float, hi: float | None = None) -> float:
-    """A finite real number in ``[lo, hi]``, or ``> lo`` where ``hi`` is None."""
-    real = isinstance(value, numbers.Real) and not isinstance(value, bool) and np.isfinite(value)
-    if hi is None and not (real and value > lo):
-        raise ValueError(f"{name} must be a positive number, got {value!r}")
-    if hi is not None and not (real and lo <= value <= hi):
-        raise ValueError(f"{name} must be a number in [{lo:g}, {hi:g}], got {value!r}")
-    return float(value)
-
-
-def _grey(image: np.ndarray, dtype=None) -> np.ndarray:
+def to_grey(image: np.ndarray, dtype=None) -> np.ndarray:
     """(H, W, C) float -> (H, W), the mean over the channels in ``dtype`` (the image's by default).
 
     The channels added in order, then divided by C: what ``image.mean(axis=2, dtype=dtype)``
@@ -104,10 +95,10 @@ def ad(left: np.ndarray, right: np.ndarray, max_disp: int, *, impl: str = "auto"
     array([1., 1.], dtype=float32)
     """
     left, right = check_pair(left, right)
-    return _ad(left, right, max_disp, impl)
+    return ad_volume(left, right, max_disp, impl)
 
 
-def _ad(left: np.ndarray, right: np.ndarray, max_disp: int, impl: str = "auto") -> np.ndarray:
+def ad_volume(left: np.ndarray, right: np.ndarray, max_disp: int, impl: str = "auto") -> np.ndarray:
     """:func:`ad` of a checked pair ``(H, W, C)`` in [0, 1], computed and returned in the pair's dtype.
 
     :func:`ad` passes float32; :func:`stereo_edu.ref.model.forward` passes a float64 pair as it
@@ -202,13 +193,13 @@ def tad_grad(left: np.ndarray, right: np.ndarray, max_disp: int, *, alpha: float
     left, right = check_pair(left, right)
     W = left.shape[1]
     max_disp = check_max_disp(max_disp, W)
-    alpha = _check_number(alpha, "alpha", 0.0, 1.0)
-    tau_color = np.float32(_check_number(tau_color, "tau_color", 0.0))
-    tau_grad = np.float32(_check_number(tau_grad, "tau_grad", 0.0))
+    alpha = check_number("alpha", alpha, 0.0, 1.0, lo_open=False)
+    tau_color = np.float32(check_number("tau_color", tau_color, 0.0))
+    tau_grad = np.float32(check_number("tau_grad", tau_grad, 0.0))
     w_color, w_grad = np.float32(1 - alpha), np.float32(alpha)
     # the bound by the same float32 operations as a saturated pixel, which then divides to exactly 1
     bound = w_color * tau_color + w_grad * tau_grad
-    grad_left, grad_right = _x_gradient(_grey(left)), _x_gradient(_grey(right))    # (H, W)
+    grad_left, grad_right = _x_gradient(to_grey(left)), _x_gradient(to_grey(right))    # (H, W)
     cost = ad(left, right, max_disp)            # (D, H, W): M(p, q), already INVALID where x - d < 0
     scratch = np.empty_like(grad_left)
     for d in range(max_disp):
@@ -224,7 +215,7 @@ def tad_grad(left: np.ndarray, right: np.ndarray, max_disp: int, *, alpha: float
     return cost
 
 
-def _window_offsets(radius: int) -> list[tuple[int, int]]:
+def window_offsets(radius: int) -> list[tuple[int, int]]:
     """The (dy, dx) of a (2r+1)^2 window, row by row, without the centre: bit k is offset k."""
     span = range(-radius, radius + 1)
     return [(dy, dx) for dy in span for dx in span if (dy, dx) != (0, 0)]
@@ -273,22 +264,22 @@ def census_transform(image: np.ndarray, *, radius: int = 3, impl: str = "auto") 
     image = as_image(image)
     H, W, _ = image.shape
     radius = check_radius(radius, (H, W))
-    return _census_words([_grey(image)], radius, impl)[0]
+    return census_words([to_grey(image)], radius, impl)[0]
 
 
-def _census_words(greys, radius: int, impl: str = "auto") -> list[np.ndarray]:
+def census_words(greys, radius: int, impl: str = "auto") -> list[np.ndarray]:
     """:func:`census_transform` of grey images ``(H, W)`` of one shape and any float dtype, radius
     checked: a list of (H, W, n_words) arrays.  Compiled, all images in one parallel pass (each
     launch of a parallel loop may first have to wake its threads, which here can take ms)."""
     (H, W), r = greys[0].shape, radius
-    offsets = _window_offsets(r)
+    offsets = window_offsets(r)
     n_words = -(-len(offsets) // 64)
     if resolve(impl) == "compiled":                      # the same comparisons, compiled
-        from ._compiled.cost import census_words
+        from ._compiled.cost import census_words as compiled_words
 
         padded = np.stack([np.pad(g, r, constant_values=np.inf) for g in greys])
         words = np.zeros((len(greys), H, W, n_words), np.uint64)
-        census_words(padded, np.array(offsets, np.int64), words)
+        compiled_words(padded, np.array(offsets, np.int64), words)
         return list(words)
     out = []
     for grey in greys:
@@ -305,13 +296,13 @@ def _census_words(greys, radius: int, impl: str = "auto") -> list[np.ndarray]:
 _BYTE_POPCOUNT = np.array([bin(i).count("1") for i in range(256)], np.uint8)
 
 
-def _popcount_table(words: np.ndarray) -> np.ndarray:
+def popcount_table(words: np.ndarray) -> np.ndarray:
     """Set bits of each uint64 word, as uint8, by a table of the 256 bytes (NumPy < 2.0)."""
     as_bytes = np.ascontiguousarray(words).view(np.uint8).reshape(*words.shape, 8)
     return _BYTE_POPCOUNT[as_bytes].sum(axis=-1, dtype=np.uint8)
 
 
-_popcount = getattr(np, "bitwise_count", _popcount_table)
+_popcount = getattr(np, "bitwise_count", popcount_table)
 
 
 def census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int = 3,
@@ -361,10 +352,10 @@ def census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int = 
     array([0.5  , 0.375, 0.   , 0.5  ], dtype=float32)
     """
     left, right = check_pair(left, right)
-    return _census(left, right, max_disp, radius, impl)
+    return census_volume(left, right, max_disp, radius, impl)
 
 
-def _census(left: np.ndarray, right: np.ndarray, max_disp: int, radius: int,
+def census_volume(left: np.ndarray, right: np.ndarray, max_disp: int, radius: int,
             impl: str = "auto") -> np.ndarray:
     """:func:`census` of a checked pair ``(H, W, C)``: grey image and cost in the pair's dtype.
 
@@ -374,14 +365,14 @@ def _census(left: np.ndarray, right: np.ndarray, max_disp: int, radius: int,
     H, W, _ = left.shape
     max_disp = check_max_disp(max_disp, W)
     radius = check_radius(radius, (H, W))
-    words_left, words_right = _census_words([_grey(left), _grey(right)], radius, impl)  # (H, W, n_words)
+    words_left, words_right = census_words([to_grey(left), to_grey(right)], radius, impl)  # (H, W, n_words)
     dtype = left.dtype.type
-    n_bits = dtype(len(_window_offsets(radius)))
+    n_bits = dtype(len(window_offsets(radius)))
     cost = np.full((max_disp, H, W), INVALID, dtype=dtype)
     if resolve(impl) == "compiled":                 # the same arithmetic, compiled (equal to the bit)
         from ._compiled.cost import census_cost
 
-        census_cost(words_left, words_right, cost, _hamming_table(len(_window_offsets(radius)), dtype))
+        census_cost(words_left, words_right, cost, hamming_table(len(window_offsets(radius)), dtype))
         return cost
     for d in range(max_disp):
         differ = _popcount(words_left[:, d:] ^ words_right[:, : W - d])    # (H, W - d, n_words) uint8
@@ -389,9 +380,9 @@ def _census(left: np.ndarray, right: np.ndarray, max_disp: int, radius: int,
     return cost
 
 
-def _hamming_table(n_bits: int, dtype) -> np.ndarray:
+def hamming_table(n_bits: int, dtype) -> np.ndarray:
     """``k / n_bits`` for the ``n_bits + 1`` Hamming distances ``k``, rounded to ``dtype`` as
-    :func:`_census` rounds its division."""
+    :func:`census_volume` rounds its division."""
     return (np.arange(n_bits + 1) / float(n_bits)).astype(dtype)
 
 
@@ -475,7 +466,7 @@ def zncc(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int = 3)
     H, W, _ = left.shape
     max_disp = check_max_disp(max_disp, W)
     radius = check_radius(radius, (H, W))
-    grey_left, grey_right = _grey(left), _grey(right)                      # (H, W)
+    grey_left, grey_right = to_grey(left), to_grey(right)                      # (H, W)
     cost = np.full((max_disp, H, W), INVALID, dtype=np.float32)
     for d in range(max_disp):
         # column j pairs left x = j + d with right x = j, so the planes' borders are the images' borders
@@ -533,8 +524,8 @@ def ad_census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int
     >>> float(cost.min()), float(cost.max())
     (0.0, 1.0)
     """
-    lambda_census = _check_number(lambda_census, "lambda_census", 0)
-    lambda_ad = _check_number(lambda_ad, "lambda_ad", 0)
+    lambda_census = check_number("lambda_census", lambda_census, 0)
+    lambda_ad = check_number("lambda_ad", lambda_ad, 0)
     left, right = check_pair(left, right)
     H, W, C = left.shape
     max_disp = check_max_disp(max_disp, W)
@@ -542,7 +533,7 @@ def ad_census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int
     if resolve(impl) == "compiled":
         scale = np.float32(ad_census_scale(lambda_census, lambda_ad))
         return _ad_census_compiled(left, right, max_disp, radius, lambda_census, lambda_ad, scale)
-    return _ad_census(left, right, max_disp, radius, lambda_census, lambda_ad, impl="numpy")
+    return ad_census_volume(left, right, max_disp, radius, lambda_census, lambda_ad, impl="numpy")
 
 
 def ad_census_scale(lambda_census: float, lambda_ad: float) -> float:
@@ -556,7 +547,7 @@ def ad_census_scale(lambda_census: float, lambda_ad: float) -> float:
     return float(1 / ((1 - np.exp(-1 / lambda_census)) + (1 - np.exp(-1 / lambda_ad))))
 
 
-def _ad_census(left: np.ndarray, right: np.ndarray, max_disp: int, radius: int,
+def ad_census_volume(left: np.ndarray, right: np.ndarray, max_disp: int, radius: int,
                lambda_census: float = AD_CENSUS_LAMBDAS[0], lambda_ad: float = AD_CENSUS_LAMBDAS[1],
                impl: str = "auto") -> np.ndarray:
     """:func:`ad_census` of a checked pair ``(H, W, C)`` by whole-volume steps, in the pair's dtype.
@@ -565,10 +556,10 @@ def _ad_census(left: np.ndarray, right: np.ndarray, max_disp: int, radius: int,
     passes a float64 pair, to stay the float64 twin of :func:`stereo_edu.nn.cost.ad_census`.
     """
     dtype = left.dtype.type
-    cost = _census(left, right, max_disp, radius, impl)
-    ad_term = _ad(left, right, max_disp, impl)
-    _rho(cost, lambda_census)
-    _rho(ad_term, lambda_ad)
+    cost = census_volume(left, right, max_disp, radius, impl)
+    ad_term = ad_volume(left, right, max_disp, impl)
+    rho(cost, lambda_census)
+    rho(ad_term, lambda_ad)
     cost += ad_term
     cost *= dtype(ad_census_scale(lambda_census, lambda_ad))
     np.minimum(cost, dtype(1), out=cost)
@@ -577,7 +568,7 @@ def _ad_census(left: np.ndarray, right: np.ndarray, max_disp: int, radius: int,
     return cost
 
 
-def _rho(cost: np.ndarray, lam: float) -> None:
+def rho(cost: np.ndarray, lam: float) -> None:
     """``cost <- 1 - exp(-cost / lam)`` in place, in the cost's dtype."""
     dtype = cost.dtype.type
     cost *= dtype(-1 / lam)
@@ -597,10 +588,10 @@ def _ad_census_compiled(left, right, max_disp, radius, lambda_census, lambda_ad,
     from ._compiled.cost import ad_census_first, ad_census_second
 
     H, W, C = left.shape
-    words = _census_words([_grey(left), _grey(right)], radius, "compiled")
-    n_bits = len(_window_offsets(radius))
-    rho_census = _hamming_table(n_bits, np.float32)
-    _rho(rho_census, lambda_census)
+    words = census_words([to_grey(left), to_grey(right)], radius, "compiled")
+    n_bits = len(window_offsets(radius))
+    rho_census = hamming_table(n_bits, np.float32)
+    rho(rho_census, lambda_census)
     planes = [np.ascontiguousarray(image.transpose(2, 0, 1)) for image in (left, right)]
     cost = np.empty((max_disp, H, W), np.float32)
     rows = max(1, min(H, 2**20 // (max_disp * W)))                  # a block of about 4 MiB
@@ -616,5 +607,8 @@ def _ad_census_compiled(left, right, max_disp, radius, lambda_census, lambda_ad,
     return cost
 
 
-# The deep pipeline's cost stage, the shift-and-concatenate feature volume, lives in volume.py.
-from .volume import feature_volume  # noqa: E402
+
+
+#: Every matching cost, by the name the registry, the CLI and the chapters use, in the order the
+#: book introduces them.
+COSTS = {"ad": ad, "tad-grad": tad_grad, "census": census, "zncc": zncc, "ad-census": ad_census}

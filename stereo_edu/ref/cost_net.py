@@ -16,7 +16,7 @@ import numbers
 
 import numpy as np
 
-from .._checks import _describe, check_positive_int
+from ..checks import check_positive_int, describe
 from .layers import conv_bn_relu, conv_transpose3d, deconv_bn_relu
 
 __all__ = ["MULTIPLE", "GROUPS", "table2", "cost_net", "cost_net_flops"]
@@ -29,8 +29,8 @@ MULTIPLE = 16
 GROUPS = {"19-20": range(19, 21), "21-23": range(21, 24), "24-32": range(24, 33), "33-37": range(33, 38)}
 
 
-def _check_features(features) -> int:
-    return check_positive_int(features, "features", " (F of Table 2, 32 in the paper)")
+def check_features(features) -> int:
+    return check_positive_int("features", features, " (F of Table 2, 32 in the paper)")
 
 
 def table2(features: int = 32) -> tuple[tuple[str, int, int, int, bool], ...]:
@@ -47,7 +47,7 @@ def table2(features: int = 32) -> tuple[tuple[str, int, int, int, bool], ...]:
     >>> table2(32)[2]                 # layer 21 reads the volume (2F channels), as in GC-Net
     ('layer21', 64, 64, 1, False)
     """
-    c = _check_features(features)
+    c = check_features(features)
     down = [("layer19", 2 * c, c, 0), ("layer20", c, c, 0)]
     for first, level in ((21, 1), (24, 2), (27, 3)):
         down += [(f"layer{first + i}", 2 * c, 2 * c, level) for i in range(3)]
@@ -57,12 +57,12 @@ def table2(features: int = 32) -> tuple[tuple[str, int, int, int, bool], ...]:
     return tuple((*layer, False) for layer in down) + tuple((*layer, True) for layer in up)
 
 
-def _padded_size(half: tuple[int, ...]) -> tuple[int, ...]:
+def padded_size(half: tuple[int, ...]) -> tuple[int, ...]:
     """Each half-resolution size rounded up to a multiple of :data:`MULTIPLE`."""
     return tuple(-(-n // MULTIPLE) * MULTIPLE for n in half)
 
 
-def _check_size(size, half: tuple[int, int, int]) -> tuple[int, int, int]:
+def check_size(size, half: tuple[int, int, int]) -> tuple[int, int, int]:
     """The full-resolution ``(D, H, W)`` of a half-resolution ``(D2, H2, W2)``: each ``2 n - 1`` or ``2 n``.
 
     None gives ``(2 D2, 2 H2, 2 W2)``.  The odd sizes are those of a stride-2
@@ -87,7 +87,7 @@ def _features_of(params) -> int:
     """F from the state dict: ``layer19.conv.weight`` is ``(F, 2F, 3, 3, 3)``."""
     if not isinstance(params, dict) or "layer19.conv.weight" not in params:
         raise ValueError(f"params must be the state dict of a CostNet as NumPy arrays, with "
-                         f"'layer19.conv.weight'; got {_describe(params)}")
+                         f"'layer19.conv.weight'; got {describe(params)}")
     shape = np.shape(params["layer19.conv.weight"])
     if len(shape) != 5 or shape[1] != 2 * shape[0]:
         raise ValueError(f"params['layer19.conv.weight'] must have shape (F, 2F, 3, 3, 3), got {shape}")
@@ -96,7 +96,7 @@ def _features_of(params) -> int:
 
 def _check_volume(volume, features: int) -> np.ndarray:
     if not isinstance(volume, np.ndarray) or volume.ndim != 4 or not np.issubdtype(volume.dtype, np.floating):
-        raise ValueError(f"volume must be a float (2F, D2, H2, W2) array, got {_describe(volume)}")
+        raise ValueError(f"volume must be a float (2F, D2, H2, W2) array, got {describe(volume)}")
     if volume.shape[0] != 2 * features:
         raise ValueError(f"volume must have 2 F = {2 * features} channels for params with F = {features}, "
                          f"got {volume.shape[0]} (volume shape {volume.shape})")
@@ -161,8 +161,8 @@ def cost_net(params: dict[str, np.ndarray], volume: np.ndarray, *,
     """
     features = _features_of(params)
     volume = _check_volume(volume, features)
-    D, H, W = _check_size(size, volume.shape[1:])
-    pad = [p - n for p, n in zip(_padded_size(volume.shape[1:]), volume.shape[1:], strict=True)]
+    D, H, W = check_size(size, volume.shape[1:])
+    pad = [p - n for p, n in zip(padded_size(volume.shape[1:]), volume.shape[1:], strict=True)]
     x = np.pad(volume, [(0, 0)] + [(0, p) for p in pad])          # (2F, D2', H2', W2'): zeros at the far end
 
     def unit(name: str, x: np.ndarray, stride: int = 1) -> np.ndarray:
@@ -222,7 +222,7 @@ def cost_net_flops(features: int, max_disp: int, H: int, W: int) -> dict[str, in
     for name, n in (("max_disp", max_disp), ("H", H), ("W", W)):
         if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
             raise ValueError(f"{name} must be a positive integer, got {n!r}")
-    grid = _padded_size(tuple(-(-n // 2) for n in (max_disp, H, W)))     # the padded half-resolution grid
+    grid = padded_size(tuple(-(-n // 2) for n in (max_disp, H, W)))     # the padded half-resolution grid
     flops = dict.fromkeys(GROUPS, 0)
     for name, c_in, c_out, level, _ in layers:
         voxels = math.prod(n >> level for n in grid)

@@ -13,8 +13,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from .._checks import as_image, check_cost_images, check_int, check_number
-from ._numba import resolve
+from ..checks import as_image, check_cost_images, check_int, check_number
+from .impl import resolve
 
 __all__ = ["cross", "cross_arms"]
 

@@ -14,9 +14,9 @@ import numbers
 
 import numpy as np
 
-from .._checks import check_disp, check_volume
-from ._numba import resolve
-from .refine import _float, _positive, fill_holes, remove_speckles, weighted_median  # the checks, shared
+from ..checks import check_disp, check_number, check_volume, work_dtype
+from .impl import resolve
+from .refine import fill_holes, remove_speckles, weighted_median
 
 __all__ = ["wta", "soft_argmin", "local_soft_argmin", "subpixel", "SUBPIXEL_FITS", "check_fit",
            "subpixel_fit", "right_disparity", "wta_both_views", "lr_check", "remove_speckles", "fill_holes",
@@ -101,8 +101,8 @@ def soft_argmin(cost: np.ndarray, *, temperature: float = 1.0) -> np.ndarray:
     array([[0.]])
     """
     cost = check_volume(cost)
-    temperature = _positive(temperature, "temperature")
-    return _expected_disparity(cost.astype(_float(cost)) * (-1 / temperature))
+    temperature = check_number("temperature", temperature, 0)
+    return _expected_disparity(cost.astype(work_dtype(cost)) * (-1 / temperature))
 
 
 def _expected_disparity(z: np.ndarray) -> np.ndarray:
@@ -152,7 +152,7 @@ def local_soft_argmin(cost: np.ndarray, *, radius: int = 2) -> np.ndarray:
     best = cost.argmin(axis=0)                                      # (H, W), the first minimum
     d = np.arange(D).reshape(D, 1, 1)
     near = np.abs(d - best) <= radius                               # (D, H, W)
-    return _expected_disparity(np.where(near, cost.astype(_float(cost)) * -1, -np.inf))
+    return _expected_disparity(np.where(near, cost.astype(work_dtype(cost)) * -1, -np.inf))
 
 
 def check_window_radius(radius) -> int:
@@ -242,13 +242,13 @@ def subpixel(cost: np.ndarray, disp: np.ndarray, *, fit: str = "parabola") -> np
         raise ValueError(f"disp must hold integer disparities in 0..{D - 1} (as from wta) or NaN, "
                          f"got {float(disp[y, x]):g} at (y, x) = ({y}, {x})")
     d = np.where(known, disp, 0).astype(np.intp)[None]              # (1, H, W)
-    c_lo, c_0, c_hi = (np.take_along_axis(cost, np.clip(d + k, 0, D - 1), axis=0)[0].astype(_float(cost))
+    c_lo, c_0, c_hi = (np.take_along_axis(cost, np.clip(d + k, 0, D - 1), axis=0)[0].astype(work_dtype(cost))
                        for k in (-1, 0, 1))
     curvature = c_lo - 2 * c_0 + c_hi               # > 0: strictly convex, which both fits need
     denominator = 2 * curvature if fit == "parabola" else 2 * (np.maximum(c_lo, c_hi) - c_0)
     inner = known & (d[0] > 0) & (d[0] < D - 1) & (curvature > 0)
     delta = np.divide(c_lo - c_hi, denominator, out=np.zeros_like(curvature), where=inner)
-    return disp.astype(_float(cost)) + np.clip(delta, -0.5, 0.5)
+    return disp.astype(work_dtype(cost)) + np.clip(delta, -0.5, 0.5)
 
 
 def right_disparity(cost: np.ndarray, *, impl: str = "auto") -> np.ndarray:
@@ -351,9 +351,9 @@ def lr_check(disp_left: np.ndarray, disp_right: np.ndarray, *, threshold: float 
     """
     disp_left = check_disp(disp_left, "disp_left")
     disp_right = check_disp(disp_right, "disp_right", shape=disp_left.shape)
-    threshold = _positive(threshold, "threshold", zero=True)
+    threshold = check_number("threshold", threshold, 0, lo_open=False)
     H, W = disp_left.shape
-    dl = disp_left.astype(_float(disp_left))
+    dl = disp_left.astype(work_dtype(disp_left))
     xr = np.arange(W) - np.rint(dl)                                 # (H, W) right column, NaN stays NaN
     inside = np.isfinite(xr) & (xr >= 0) & (xr < W)
     xr = np.where(inside, xr, 0).astype(np.intp)

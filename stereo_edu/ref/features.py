@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._checks import _describe, check_positive_int
-from .layers import _get, conv2d, conv_bn_relu, residual_block
+from ..checks import check_positive_int, describe
+from .layers import conv2d, conv_bn_relu, get_param, residual_block
 
 __all__ = ["N_BLOCKS", "feature_extractor", "residual_block"]   # residual_block: from .layers
 
@@ -21,12 +21,12 @@ N_BLOCKS = 8
 
 def check_features(features) -> int:
     """The feature width F is a positive int."""
-    return check_positive_int(features, "features", " (F = 32 in the paper)")
+    return check_positive_int("features", features, " (F = 32 in the paper)")
 
 
 def _check_image(image, stem: np.ndarray) -> np.ndarray:
     if not isinstance(image, np.ndarray) or image.ndim != 3 or image.shape[2] != 3:
-        raise ValueError(f"image must be an (H, W, 3) RGB array, got {_describe(image)}")
+        raise ValueError(f"image must be an (H, W, 3) RGB array, got {describe(image)}")
     if not np.issubdtype(image.dtype, np.floating):
         raise ValueError(f"image must be a float array with values in [0, 1], got dtype {image.dtype} "
                          "(divide 8-bit data by 255)")
@@ -89,7 +89,7 @@ def feature_extractor(params: dict[str, np.ndarray], image: np.ndarray, *,
     stem = params.get("stem.conv.weight") if isinstance(params, dict) else None
     if stem is None:
         raise ValueError("params must be the state dict of a FeatureExtractor as NumPy arrays, "
-                         f"with a 'stem.conv.weight'; got {_describe(params)}")
+                         f"with a 'stem.conv.weight'; got {describe(params)}")
     stem = np.asarray(stem)
     image = _check_image(image, stem)
     if features is not None and check_features(features) != stem.shape[0]:
@@ -98,4 +98,5 @@ def feature_extractor(params: dict[str, np.ndarray], image: np.ndarray, *,
     x = conv_bn_relu(params, "stem.", x, stride=2, padding=2)                         # (F, H/2, W/2)
     for i in range(N_BLOCKS):
         x = residual_block(params, f"blocks.{i}.", x)
-    return conv2d(x, _get(params, "head.weight"), _get(params, "head.bias"), padding=1)   # (F, H/2, W/2)
+    head = get_param(params, "head.weight"), get_param(params, "head.bias")
+    return conv2d(x, *head, padding=1)                                              # (F, H/2, W/2)

@@ -19,10 +19,8 @@ loses digits, and :func:`ad_census_sgm` equal to the stages run on it).  A
 disparity can therefore differ where two hypotheses tie to float32 precision:
 on Motorcycle one pixel of 370,500 does.
 
-Speed (``python bench/classical.py``): on Motorcycle the fused pass takes about
-0.12 s where the stages take 0.4 s (the AD-Census cost, SGM's 8 paths and
-both views' winner-take-all), which puts the whole best pipeline at about 4.3x
-OpenCV's SGBM + fill instead of 10x.
+Its speed, and the whole best pipeline's as a multiple of OpenCV's SGBM + fill:
+``python bench/classical.py`` (the README has the figures).
 """
 
 from __future__ import annotations
@@ -31,12 +29,12 @@ import threading
 
 import numpy as np
 
-from .._checks import check_bool, check_max_disp, check_pair, check_radius
+from ..checks import check_bool, check_max_disp, check_number, check_pair, check_radius
 from . import cost as _cost
 from . import sgm as _sgm
-from ._numba import available
 from .disparity import lr_check as lr_check_maps
 from .disparity import subpixel_fit
+from .impl import available
 
 __all__ = ["eight_bit", "ad_census_8bit", "ad_census_sgm", "ad_census_sgm_select"]
 
@@ -44,7 +42,7 @@ __all__ = ["eight_bit", "ad_census_8bit", "ad_census_sgm", "ad_census_sgm_select
 def eight_bit(image: np.ndarray) -> np.ndarray | None:
     """The 8-bit levels (uint8, same shape) of a checked float image, or None if a value is off that grid.
 
-    ``image`` as :func:`stereo_edu._checks.as_image` returns it: a uint8 image becomes
+    ``image`` as :func:`stereo_edu.checks.as_image` returns it: a uint8 image becomes
     ``k / 255`` there, so its levels come back exactly.
     """
     levels = np.rint(image * np.float32(255))
@@ -55,8 +53,8 @@ def eight_bit(image: np.ndarray) -> np.ndarray | None:
 
 def _inputs(left, right, max_disp, radius, lambda_census, lambda_ad):
     """Checked pair as (float32, uint8 levels) of each view, and the cost's tables."""
-    lambda_census = _cost._check_number(lambda_census, "lambda_census", 0)
-    lambda_ad = _cost._check_number(lambda_ad, "lambda_ad", 0)
+    lambda_census = check_number("lambda_census", lambda_census, 0)
+    lambda_ad = check_number("lambda_ad", lambda_ad, 0)
     raw = (left, right)
     left, right = check_pair(left, right)
     levels = [np.asarray(r).reshape(c.shape) if getattr(r, "dtype", None) == np.uint8 else eight_bit(c)
@@ -68,10 +66,10 @@ def _inputs(left, right, max_disp, radius, lambda_census, lambda_ad):
     H, W, C = left.shape
     max_disp = check_max_disp(max_disp, W)
     radius = check_radius(radius, (H, W))
-    words = _cost._census_words([_cost._grey(left), _cost._grey(right)], radius, "compiled")
-    n_bits = len(_cost._window_offsets(radius))
-    rho_census = _cost._hamming_table(n_bits, np.float32)
-    _cost._rho(rho_census, lambda_census)
+    words = _cost.census_words([_cost.to_grey(left), _cost.to_grey(right)], radius, "compiled")
+    n_bits = len(_cost.window_offsets(radius))
+    rho_census = _cost.hamming_table(n_bits, np.float32)
+    _cost.rho(rho_census, lambda_census)
     rho_ad = (1 - np.exp(-np.arange(255 * C + 1) / (255.0 * C) / lambda_ad)).astype(np.float32)
     scale = np.float32(1 / ((1 - np.exp(-1 / lambda_census)) + (1 - np.exp(-1 / lambda_ad))))
     table = np.minimum((rho_census[:, None] + rho_ad) * scale, np.float32(1))   # as ad_census, in float32
@@ -207,10 +205,10 @@ def _sgm_wta(left, right, max_disp, fit, radius, lambda_census, lambda_ad, p1, p
 
     left, right, max_disp, inputs, tables = _inputs(left, right, max_disp, radius, lambda_census, lambda_ad)
     H, W, _ = left.shape
-    p1 = _sgm._real(p1, "p1", 0.0)
-    p2 = _sgm._real(p2, "p2", p1)
+    p1 = check_number("p1", p1, 0.0, lo_open=False)
+    p2 = check_number("p2", p2, p1, lo_open=False)
     adaptive = check_bool("adaptive_p2", adaptive_p2)
-    dirs = _sgm._directions(paths)
+    dirs = _sgm.check_paths(paths)
     grey = _sgm.grey_levels(left)                                # for adaptive P2
     use = np.array([r in dirs for r in ORDER])
     store = _scratch((H, W, max_disp))

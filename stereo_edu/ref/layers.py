@@ -16,7 +16,7 @@ import numbers
 
 import numpy as np
 
-from .._checks import _describe
+from ..checks import describe
 
 __all__ = ["conv2d", "conv3d", "conv_transpose3d", "batch_norm", "relu", "conv_bn_relu",
            "deconv_bn_relu", "residual_block"]
@@ -25,7 +25,7 @@ __all__ = ["conv2d", "conv3d", "conv_transpose3d", "batch_norm", "relu", "conv_b
 def _check_float(a, name: str, layout: str, ndim: int) -> np.ndarray:
     """``a`` is a float ndarray of ``ndim`` axes, ``layout`` naming them."""
     if not isinstance(a, np.ndarray) or a.ndim != ndim:
-        raise ValueError(f"{name} must be a {layout} array, got {_describe(a)}")
+        raise ValueError(f"{name} must be a {layout} array, got {describe(a)}")
     if not np.issubdtype(a.dtype, np.floating):
         raise ValueError(f"{name} must be a float {layout} array, got dtype {a.dtype}")
     return a
@@ -167,9 +167,8 @@ def conv3d(x: np.ndarray, weight: np.ndarray, bias: np.ndarray | None = None, *,
     -----
     Layers 19-32 of Table 2 and the proposal stream.  The offsets' products
     run on chunks of output planes (:data:`CHUNK_BYTES` of gathered input), so
-    the gathered columns stay in cache.  2 CPU cores, float32, 32 -> 32
-    channels, 3x3x3: 19-26 ms on (32, 16, 32, 64), where torch's kernel is slow
-    (60-110 ms); 156-179 ms on (32, 32, 64, 128), 1.6-1.7x torch.
+    the gathered columns stay in cache (its speed against torch's kernel:
+    ``python bench/deep.py``).
 
     Examples
     --------
@@ -277,12 +276,12 @@ def batch_norm(x: np.ndarray, running_mean: np.ndarray, running_var: np.ndarray,
            [ 0.,  2.]])
     """
     if not isinstance(x, np.ndarray) or x.ndim < 1 or not np.issubdtype(x.dtype, np.floating):
-        raise ValueError(f"x must be a float (C, ...) array, got {_describe(x)}")
+        raise ValueError(f"x must be a float (C, ...) array, got {describe(x)}")
     C = x.shape[0]
     stats = {"running_mean": running_mean, "running_var": running_var, "weight": weight, "bias": bias}
     for name, a in stats.items():
         if not isinstance(a, np.ndarray) or a.shape != (C,):
-            raise ValueError(f"{name} must be an array of shape ({C},) to match x, got {_describe(a)}")
+            raise ValueError(f"{name} must be an array of shape ({C},) to match x, got {describe(a)}")
     scale = weight.astype(x.dtype) / np.sqrt(running_var.astype(x.dtype) + x.dtype.type(eps))   # (C,)
     shift = bias.astype(x.dtype) - running_mean.astype(x.dtype) * scale
     axes = (-1,) + (1,) * (x.ndim - 1)
@@ -300,16 +299,18 @@ def relu(x: np.ndarray) -> np.ndarray:
     return np.maximum(x, 0)
 
 
-def _get(params, key: str) -> np.ndarray:
+def get_param(params, key: str) -> np.ndarray:
+    """``params[key]`` as an array, or an error that names the key and what the state dict holds."""
     if not isinstance(params, dict):
-        raise ValueError(f"params must be a dict of NumPy arrays (a state dict), got {_describe(params)}")
+        raise ValueError(f"params must be a dict of NumPy arrays (a state dict), got {describe(params)}")
     if key not in params:
         raise ValueError(f"params has no {key!r}; its keys start {sorted(params)[:6]}")
     return np.asarray(params[key])
 
 
 def _bn_relu(params, prefix: str, x: np.ndarray, relu_: bool, eps: float) -> np.ndarray:
-    stats = [_get(params, f"{prefix}bn.{name}") for name in ("running_mean", "running_var", "weight", "bias")]
+    stats = [get_param(params, f"{prefix}bn.{name}")
+             for name in ("running_mean", "running_var", "weight", "bias")]
     x = batch_norm(x, *stats, eps=eps)
     return relu(x) if relu_ else x
 
@@ -348,10 +349,10 @@ def conv_bn_relu(params: dict[str, np.ndarray], prefix: str, x: np.ndarray, *,
     array([[[0., 2.]]])
     """
     if not isinstance(x, np.ndarray) or x.ndim not in (3, 4):
-        raise ValueError(f"x must be a (C, H, W) or (C, D, H, W) array, got {_describe(x)}")
+        raise ValueError(f"x must be a (C, H, W) or (C, D, H, W) array, got {describe(x)}")
     conv = conv2d if x.ndim == 3 else conv3d
-    bias = _get(params, prefix + "conv.bias") if prefix + "conv.bias" in params else None
-    x = conv(x, _get(params, prefix + "conv.weight"), bias, stride=stride, padding=padding)
+    bias = get_param(params, prefix + "conv.bias") if prefix + "conv.bias" in params else None
+    x = conv(x, get_param(params, prefix + "conv.weight"), bias, stride=stride, padding=padding)
     return _bn_relu(params, prefix, x, relu, eps)
 
 
@@ -387,8 +388,8 @@ def deconv_bn_relu(params: dict[str, np.ndarray], prefix: str, x: np.ndarray, *,
     array([[1., 1.],
            [1., 1.]])
     """
-    bias = _get(params, prefix + "conv.bias") if prefix + "conv.bias" in params else None
-    x = conv_transpose3d(x, _get(params, prefix + "conv.weight"), bias)
+    bias = get_param(params, prefix + "conv.bias") if prefix + "conv.bias" in params else None
+    x = conv_transpose3d(x, get_param(params, prefix + "conv.weight"), bias)
     return _bn_relu(params, prefix, x, relu, eps)
 
 

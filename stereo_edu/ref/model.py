@@ -21,25 +21,35 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._checks import _describe, check_max_disp, check_pair, check_positive_int
-from .aggregate import box, guided
-from .cost import _ad, _ad_census, _census
+from ..checks import check_max_disp, check_pair, check_positive_int, describe
+from .box import box
+from .cost import ad_census_volume, ad_volume, census_volume
 from .cost_net import cost_net
 from .disparity import local_soft_argmin, soft_argmin
 from .features import feature_extractor
+from .guided import guided
 from .two_stream import FUSIONS, MODES, check_fusion, two_stream
 from .volume import feature_volume
 from .windows import WINDOWS, parse_windows, window_stream
 
-__all__ = ["AGGREGATIONS", "COSTS", "FUSIONS", "INITIAL_COST_SCALE", "PROPOSAL_STREAMS", "TWO_STREAM_MODES",
-           "ModelConfig", "forward", "sub_params"]
-
-#: What follows the initial cost C0: the learned aggregation and its ablations (Table 3), none, or a
-#: classical filter of C0.
-AGGREGATIONS = ("two-stream", "none", "no-guidance", "no-proposals", "box", "guided")
+__all__ = ["AGGREGATIONS", "COSTS", "FILTERS", "FUSIONS", "INITIAL_COST_SCALE", "PROPOSAL_STREAMS",
+           "TWO_STREAM_MODES", "ModelConfig", "forward", "sub_params"]
 
 #: The aggregations run by :class:`stereo_edu.nn.two_stream.TwoStream` (its ``mode``).
 TWO_STREAM_MODES = MODES
+
+#: The fixed filters of C0 a network can be trained through instead of the two streams (the
+#: architecture A of the paper's Figure 1): name -> ``fn(cost, left, config)``.  The torch twin,
+#: :data:`stereo_edu.nn.model.FILTERS`, has the same names; a new one goes into both tables.
+FILTERS = {
+    "none": lambda cost, left, config: cost,
+    "box": lambda cost, left, config: box(cost, radius=config.box_radius),
+    "guided": lambda cost, left, config: guided(cost, left, radius=config.guided_radius,
+                                                eps=config.guided_eps),
+}
+
+#: What follows the initial cost C0: the learned aggregation and its ablations (Table 3), or a filter.
+AGGREGATIONS = (TWO_STREAM_MODES[0], "none", *TWO_STREAM_MODES[1:], *(f for f in FILTERS if f != "none"))
 
 #: The proposal stream of ``aggregation="two-stream"``: the paper's learned separable 3x3x3 filters
 #: (Algorithm 1), or fixed classical windows of C0 that the guidance stream chooses among
@@ -176,15 +186,15 @@ class ModelConfig:
 
     def __post_init__(self):
         checked = {
-            "features": check_positive_int(self.features, "features", " (F = 32 in the paper)"),
-            "proposals": check_positive_int(self.proposals, "proposals",
+            "features": check_positive_int("features", self.features, " (F = 32 in the paper)"),
+            "proposals": check_positive_int("proposals", self.proposals,
                                             " (G = 8 by default; the paper gives no G)"),
-            "max_disp": check_positive_int(self.max_disp, "max_disp",
+            "max_disp": check_positive_int("max_disp", self.max_disp,
                                            " (192 by default, as in GC-Net; the paper gives no value)"),
-            "guidance_width": check_positive_int(self.guidance_width, "guidance_width"),
-            "box_radius": check_positive_int(self.box_radius, "box_radius"),
-            "guided_radius": check_positive_int(self.guided_radius, "guided_radius"),
-            "census_radius": check_positive_int(self.census_radius, "census_radius",
+            "guidance_width": check_positive_int("guidance_width", self.guidance_width),
+            "box_radius": check_positive_int("box_radius", self.box_radius),
+            "guided_radius": check_positive_int("guided_radius", self.guided_radius),
+            "census_radius": check_positive_int("census_radius", self.census_radius,
                                                 " (3 gives a 7 x 7 window)"),
         }
         if not isinstance(self.cost, str) or self.cost not in COSTS:
@@ -233,7 +243,7 @@ class ModelConfig:
     def from_dict(cls, d: Mapping) -> ModelConfig:
         """A config from :meth:`to_dict`'s output; missing fields take their defaults, unknown ones fail."""
         if not isinstance(d, Mapping):
-            raise ValueError(f"config must be a dict of ModelConfig fields, got {_describe(d)}")
+            raise ValueError(f"config must be a dict of ModelConfig fields, got {describe(d)}")
         known = [f.name for f in dataclasses.fields(cls)]
         unknown = sorted(str(k) for k in d if k not in known)
         if unknown:
@@ -248,7 +258,7 @@ def as_config(config) -> ModelConfig:
         return config
     if isinstance(config, Mapping):
         return ModelConfig.from_dict(config)
-    raise ValueError(f"config must be a ModelConfig or a dict of its fields, got {_describe(config)}")
+    raise ValueError(f"config must be a ModelConfig or a dict of its fields, got {describe(config)}")
 
 
 def sub_params(params: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
@@ -282,11 +292,11 @@ def _classical_cost(params: dict, config: ModelConfig, left: np.ndarray,
     if log_scale.shape not in ((), (1,)):
         raise ValueError(f"params['log_scale'] must be a scalar, got shape {log_scale.shape}")
     if config.cost == "ad":
-        cost = _ad(left, right, config.max_disp)
+        cost = ad_volume(left, right, config.max_disp)
     elif config.cost == "ad-census":
-        cost = _ad_census(left, right, config.max_disp, config.census_radius)
+        cost = ad_census_volume(left, right, config.max_disp, config.census_radius)
     else:
-        cost = _census(left, right, config.max_disp, config.census_radius)
+        cost = census_volume(left, right, config.max_disp, config.census_radius)
     return cost, np.exp(log_scale.astype(left.dtype).reshape(()))
 
 
@@ -365,7 +375,7 @@ def forward(params: dict[str, np.ndarray], config, left: np.ndarray, right: np.n
     """
     config = as_config(config)
     if not isinstance(params, dict):
-        raise ValueError(f"params must be the StereoNet state dict as NumPy arrays, got {_describe(params)}")
+        raise ValueError(f"params must be the StereoNet state dict as NumPy arrays, got {describe(params)}")
     left, right = _image_pair(left, right)
     H, W, _ = left.shape
     check_max_disp(config.max_disp, W)
@@ -388,10 +398,8 @@ def forward(params: dict[str, np.ndarray], config, left: np.ndarray, right: np.n
     elif config.aggregation in TWO_STREAM_MODES:
         cost = two_stream(params, cost, left, mode=config.aggregation, fusion=config.fusion,
                           prefix="aggregation.")
-    elif config.aggregation == "box":
-        cost = box(cost, radius=config.box_radius)
-    elif config.aggregation == "guided":
-        cost = guided(cost, left, radius=config.guided_radius, eps=config.guided_eps)
+    else:
+        cost = FILTERS[config.aggregation](cost, left, config)
     if config.soft_argmin_radius:
         return local_soft_argmin(cost, radius=config.soft_argmin_radius)         # (H, W)
     return soft_argmin(cost)                                                      # (H, W)

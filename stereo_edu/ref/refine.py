@@ -11,22 +11,10 @@ import numbers
 
 import numpy as np
 
-from .._checks import as_image, check_disp, check_mask
-from ._numba import resolve
+from ..checks import as_image, check_disp, check_mask, check_number, work_dtype
+from .impl import resolve
 
 __all__ = ["remove_speckles", "fill_holes", "weighted_median"]
-
-
-def _positive(value, name: str, *, zero: bool = False) -> float:
-    ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and np.isfinite(value)
-    if not ok or value < 0 or (value == 0 and not zero):
-        raise ValueError(f"{name} must be a finite real number {'>= 0' if zero else '> 0'}, got {value!r}")
-    return float(value)
-
-
-def _float(a: np.ndarray) -> np.dtype:
-    """float64 stays float64; everything else computes in float32."""
-    return np.dtype(np.float64) if a.dtype == np.float64 else np.dtype(np.float32)
 
 
 def remove_speckles(disp: np.ndarray, *, max_size: int = 100, max_diff: float = 2.0,
@@ -69,8 +57,8 @@ def remove_speckles(disp: np.ndarray, *, max_size: int = 100, max_diff: float = 
     disp = check_disp(disp)
     if isinstance(max_size, bool) or not isinstance(max_size, numbers.Integral) or max_size < 0:
         raise ValueError(f"max_size must be an integer >= 0, got {max_size!r}")
-    max_diff = _positive(max_diff, "max_diff", zero=True)
-    out = disp.astype(_float(disp), copy=True)
+    max_diff = check_number("max_diff", max_diff, 0, lo_open=False)
+    out = disp.astype(work_dtype(disp), copy=True)
     if max_size == 0:
         return out
     if resolve(impl) == "compiled":
@@ -163,7 +151,7 @@ def fill_holes(disp: np.ndarray, *, impl: str = "auto") -> np.ndarray:
     fill_lines = _fill_lines
     if resolve(impl) == "compiled":
         from ._compiled.disparity import fill_lines
-    out = disp.astype(_float(disp))
+    out = disp.astype(work_dtype(disp))
     known = np.isfinite(out)
     out = fill_lines(out, known)                                           # steps 1 and 2
     full_rows = np.broadcast_to(known.any(axis=1), out.T.shape)            # (W, H) rows with estimates
@@ -235,10 +223,10 @@ def weighted_median(disp: np.ndarray, guide: np.ndarray, *, radius: int = 9, gam
         raise ValueError(f"guide has size {guide.shape[:2]} but disp has (H, W) = {(H, W)}")
     if isinstance(radius, bool) or not isinstance(radius, numbers.Integral) or radius < 1:
         raise ValueError(f"radius must be a positive integer, got {radius!r}")
-    gamma_c, gamma_s = _positive(gamma_c, "gamma_c"), _positive(gamma_s, "gamma_s")
-    step = _positive(step, "step")
+    gamma_c, gamma_s = check_number("gamma_c", gamma_c, 0), check_number("gamma_s", gamma_s, 0)
+    step = check_number("step", step, 0)
     target = np.ones((H, W), bool) if mask is None else check_mask(mask, "mask", (H, W))
-    out = disp.astype(_float(disp))
+    out = disp.astype(work_dtype(disp))
     known = np.isfinite(out)
     if not known.any() or not target.any():
         return out

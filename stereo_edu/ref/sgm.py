@@ -6,8 +6,8 @@ are summed.  The fast implementation steps through each path one whole line
 at a time, in a layout where that line is a block of contiguous rows, and
 writes into preallocated buffers; ``impl="plain"`` is the same recursion
 written for reading; ``impl="compiled"`` runs it as a Numba loop
-(:mod:`stereo_edu.ref._compiled.sgm`, about 2.7x faster than the fast NumPy
-layout here); the tests hold the three equal.
+(:mod:`stereo_edu.ref._compiled.sgm`); the tests hold the three equal, and
+``bench/classical.py`` times them.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ import numbers
 
 import numpy as np
 
-from .._checks import as_image, check_bool, check_volume
-from ._numba import resolve
-from .cost import _grey
+from ..checks import as_image, check_bool, check_number, check_volume
+from .cost import to_grey
+from .impl import resolve
 
 __all__ = ["sgm", "DIRECTIONS_4", "DIRECTIONS_8", "DEFAULT_P1", "DEFAULT_P2"]
 
@@ -36,13 +36,7 @@ DEFAULT_P2 = 0.5
 IMPLS = ("auto", "compiled", "fast", "plain")
 
 
-def _real(value, name: str, lo: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not lo <= value < np.inf:
-        raise ValueError(f"{name} must be a finite real number >= {lo:g}, got {value!r}")
-    return float(value)
-
-
-def _directions(paths) -> tuple[tuple[int, int], ...]:
+def check_paths(paths) -> tuple[tuple[int, int], ...]:
     if isinstance(paths, numbers.Integral) and not isinstance(paths, bool) and paths in (4, 8):
         return DIRECTIONS_4 if paths == 4 else DIRECTIONS_8
     try:
@@ -58,7 +52,7 @@ def _directions(paths) -> tuple[tuple[int, int], ...]:
 def grey_levels(left: np.ndarray) -> np.ndarray:
     """The (H, W) float64 intensity that adaptive P2 compares: the channel mean of a checked
     (H, W, C) image, in grey levels 0..255 (every implementation of SGM takes it from here)."""
-    return _grey(left, np.float64) * 255
+    return to_grey(left, np.float64) * 255
 
 
 def _p2_maps(left, dirs, p1: float, p2: float, H: int, W: int) -> dict:
@@ -202,10 +196,8 @@ def sgm(cost: np.ndarray, left: np.ndarray | None = None, right: np.ndarray | No
     bounds ``L_r`` by ``max C + P2`` without moving its argmin.  With
     ``adaptive_p2``, ``P2(p) = max(P1, P2 / max(1, |I(p) - I(p - r)|))`` with ``I``
     the mean of the colour channels of ``left`` in grey levels 0..255 (Hirschmüller's
-    ``P2'/|I_p - I_q|``, bounded by P2 where the image is flat).  On Motorcycle
-    (D = 64, 500 x 741) 8 paths took 0.35-0.62 s on 2 cores with ``"fast"`` (6-9x a
-    9 x 9 ``cv2.boxFilter`` per slice), the plain version about 1 s, and the compiled one
-    0.23 s where ``"fast"`` took 0.62 s (3.3x the box filter; ``bench/classical.py``).
+    ``P2'/|I_p - I_q|``, bounded by P2 where the image is flat).  The speed of each
+    version against OpenCV's box filter: ``python bench/classical.py``.
 
     References
     ----------
@@ -227,9 +219,9 @@ def sgm(cost: np.ndarray, left: np.ndarray | None = None, right: np.ndarray | No
     if cost.dtype not in (np.float32, np.float64):
         cost = cost.astype(np.float32)
     D, H, W = cost.shape
-    p1 = _real(p1, "p1", 0.0)
-    p2 = _real(p2, "p2", p1)
-    dirs = _directions(paths)
+    p1 = check_number("p1", p1, 0.0, lo_open=False)
+    p2 = check_number("p2", p2, p1, lo_open=False)
+    dirs = check_paths(paths)
     impl = resolve(impl, IMPLS, fallback="fast")
     if check_bool("adaptive_p2", adaptive_p2):
         if left is None:

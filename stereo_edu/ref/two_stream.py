@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._checks import _describe, as_image, check_positive_int, check_volume
+from ..checks import as_image, check_volume, describe
 from .layers import conv2d, conv3d, relu
 
 __all__ = ["MODES", "FUSIONS", "proposals", "guidance", "fuse", "two_stream"]
@@ -22,11 +22,6 @@ MODES = ("two-stream", "no-guidance", "no-proposals")
 #: How the guidance selects among the proposals: ``"max"``, Eq. (5) as the paper writes it
 #: (``max_g P_g * G_g``), or ``"sum"``, the guidance-weighted mixture ``sum_g P_g * G_g``.
 FUSIONS = ("max", "sum")
-
-
-def check_positive(value, name: str) -> int:
-    """``value`` is an int >= 1 (a number of proposals or channels)."""
-    return check_positive_int(value, name)
 
 
 def check_mode(mode) -> str:
@@ -53,7 +48,7 @@ def _conv(conv, params, prefix: str, x: np.ndarray, padding) -> np.ndarray:
     return conv(x, _get(params, prefix + "weight"), _get(params, prefix + "bias"), padding=padding)
 
 
-def _image(image, dtype) -> np.ndarray:
+def as_rgb(image, dtype) -> np.ndarray:
     """An RGB image (H, W, 3) in [0, 1], as ``dtype`` (float64 for a float64 image if None)."""
     checked = as_image(image, "image")    # validates; returns float32
     if checked.shape[2] != 3:
@@ -142,12 +137,12 @@ def guidance(params: dict[str, np.ndarray], image: np.ndarray, *, prefix: str = 
     >>> guidance(p, np.zeros((3, 5, 3)), prefix="")[:, 0, 0]        # equal logits: uniform
     array([0.25, 0.25, 0.25, 0.25])
     """
-    image = _image(image, dtype)
+    image = as_rgb(image, dtype)
     x = np.ascontiguousarray((image - image.dtype.type(0.5)).transpose(2, 0, 1))  # (3, H, W)
     if extra is not None:
         if not isinstance(extra, np.ndarray) or extra.ndim != 3 or extra.shape[1:] != x.shape[1:]:
             raise ValueError(f"extra must be an (E, H, W) = (E, {x.shape[1]}, {x.shape[2]}) array to match "
-                             f"image, got {_describe(extra)}")
+                             f"image, got {describe(extra)}")
         x = np.concatenate([x, extra.astype(x.dtype, copy=False)])               # (3 + E, H, W)
     x = relu(_conv(conv2d, params, prefix + "conv1.", x, 2))                      # (width, H, W)
     x = relu(_conv(conv2d, params, prefix + "conv2.", x, 1))
@@ -187,11 +182,11 @@ def fuse(proposals: np.ndarray, guidance: np.ndarray, fusion: str = "max") -> np
     """
     fusion = check_fusion(fusion)
     if not isinstance(proposals, np.ndarray) or proposals.ndim != 4:
-        raise ValueError(f"proposals must be a (G, D, H, W) array, got {_describe(proposals)}")
+        raise ValueError(f"proposals must be a (G, D, H, W) array, got {describe(proposals)}")
     G, D, H, W = proposals.shape
     if not isinstance(guidance, np.ndarray) or guidance.shape != (G, H, W):
         raise ValueError(f"guidance must be a (G, H, W) = ({G}, {H}, {W}) array to match proposals, "
-                         f"got {_describe(guidance)}")
+                         f"got {describe(guidance)}")
     weighted = proposals * guidance[:, None]                                      # (G, D, H, W)
     return weighted.max(axis=0) if fusion == "max" else weighted.sum(axis=0)      # (D, H, W)
 
@@ -239,7 +234,7 @@ def two_stream(params: dict[str, np.ndarray], cost: np.ndarray, image: np.ndarra
     """
     mode, fusion = check_mode(mode), check_fusion(fusion)
     cost = check_volume(cost)
-    image = _image(image, cost.dtype)
+    image = as_rgb(image, cost.dtype)
     if image.shape != cost.shape[1:] + (3,):
         raise ValueError(f"image must have shape (H, W, 3) = {cost.shape[1:] + (3,)} to match cost, "
                          f"got {image.shape}")

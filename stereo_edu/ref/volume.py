@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._checks import _describe, check_max_disp
+from ..checks import check_bool, check_max_disp, describe
 
 __all__ = ["feature_volume"]
 
@@ -20,18 +20,12 @@ def _check_features(feat_left, feat_right) -> None:
     """Both maps are float ``(C, H, W)`` arrays of one shape."""
     for name, feat in (("feat_left", feat_left), ("feat_right", feat_right)):
         if not isinstance(feat, np.ndarray) or feat.ndim != 3:
-            raise ValueError(f"{name} must be a (C, H, W) array, got {_describe(feat)}")
+            raise ValueError(f"{name} must be a (C, H, W) array, got {describe(feat)}")
         if not np.issubdtype(feat.dtype, np.floating):
             raise ValueError(f"{name} must be a float array, got dtype {feat.dtype}")
     if feat_left.shape != feat_right.shape:
         raise ValueError(f"feat_left and feat_right must have the same shape, got feat_left "
                          f"{feat_left.shape} and feat_right {feat_right.shape}")
-
-
-def _check_wrap(wrap) -> bool:
-    if not isinstance(wrap, bool):
-        raise ValueError(f"wrap must be True or False, got {wrap!r}")
-    return wrap
 
 
 def feature_volume(feat_left: np.ndarray, feat_right: np.ndarray, max_disp: int, *,
@@ -105,7 +99,7 @@ def feature_volume(feat_left: np.ndarray, feat_right: np.ndarray, max_disp: int,
     _check_features(feat_left, feat_right)
     C, H, W = feat_left.shape
     max_disp = check_max_disp(max_disp, W)
-    wrap = _check_wrap(wrap)
+    wrap = check_bool("wrap", wrap)
     volume = np.zeros((2 * C, max_disp, H, W), np.result_type(feat_left, feat_right))
     for d in range(max_disp):
         if wrap:

@@ -20,9 +20,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._checks import _describe, check_volume
-from .aggregate import box, guided
-from .two_stream import _image, fuse, guidance
+from ..checks import check_volume, describe
+from .box import box
+from .guided import guided
+from .two_stream import as_rgb, fuse, guidance
 
 __all__ = ["WINDOWS", "GUIDED_EPS", "MARGIN_SCALE", "parse_windows", "window_proposals", "confidence",
            "window_stream"]
@@ -56,7 +57,7 @@ def parse_windows(windows) -> tuple[tuple[str, int], ...]:
     """
     if isinstance(windows, str) or not isinstance(windows, (tuple, list)) or not windows:
         raise ValueError(f"windows must be a non-empty list of 'box:R' / 'guided:R', "
-                         f"got {_describe(windows)}")
+                         f"got {describe(windows)}")
     out = []
     for spec in windows:
         kind, _, radius = str(spec).partition(":") if isinstance(spec, str) else ("", "", "")
@@ -101,7 +102,7 @@ def window_proposals(cost: np.ndarray, image: np.ndarray, windows=WINDOWS) -> np
     """
     cost = check_volume(cost)
     specs = parse_windows(windows)
-    image = _image(image, np.float64)
+    image = as_rgb(image, np.float64)
     if image.shape[:2] != cost.shape[1:]:
         raise ValueError(f"image must have size (H, W) = {cost.shape[1:]} to match cost, "
                          f"got {image.shape[:2]}")
@@ -146,7 +147,7 @@ def confidence(proposals: np.ndarray) -> np.ndarray:
     array([0., 5.])
     """
     if not isinstance(proposals, np.ndarray) or proposals.ndim != 4:
-        raise ValueError(f"proposals must be a (G, D, H, W) array, got {_describe(proposals)}")
+        raise ValueError(f"proposals must be a (G, D, H, W) array, got {describe(proposals)}")
     G, D, H, W = proposals.shape
     best = proposals.argmin(axis=1)                                            # (G, H, W)
     m1 = np.take_along_axis(proposals, best[:, None], axis=1)[:, 0]            # (G, H, W)
@@ -201,7 +202,7 @@ def window_stream(params: dict[str, np.ndarray], cost: np.ndarray, image: np.nda
     ((3, 4, 5), True)
     """
     cost = check_volume(cost)
-    image = _image(image, cost.dtype)
+    image = as_rgb(image, cost.dtype)
     if image.shape != cost.shape[1:] + (3,):
         raise ValueError(f"image must have shape (H, W, 3) = {cost.shape[1:] + (3,)} to match cost, "
                          f"got {image.shape}")

@@ -15,7 +15,7 @@ _ONE, _TWO, _FOUR, _56 = np.uint64(1), np.uint64(2), np.uint64(4), np.uint64(56)
 
 
 @numba.njit(cache=True, nogil=True)
-def _popcount(v):
+def popcount(v):
     """Set bits of a uint64 (the SWAR count; LLVM turns it into one popcnt)."""
     v = v - ((v >> _ONE) & _M1)
     v = (v & _M2) + ((v >> _TWO) & _M2)
@@ -31,14 +31,14 @@ def _hamming_row(words_left, words_right, d, table, out):
     for i in range(W - d):
         count = np.uint64(0)
         for k in range(n_words):
-            count += _popcount(a[i, k] ^ b[i, k])
+            count += popcount(a[i, k] ^ b[i, k])
         o[i] = table[count]
 
 
 @numba.njit(cache=True, nogil=True)
 def _ad_row(left_planes, right_planes, y, d, inv_channels, out):
     """``out[x] = mean_c |left[c, y, x] - right[c, y, x - d]|`` for x >= d: the channels added in
-    order, then the sum scaled by ``inv_channels``, as :func:`stereo_edu.ref.cost._ad` does."""
+    order, then the sum scaled by ``inv_channels``, as :func:`stereo_edu.ref.cost.ad_volume` does."""
     C, H, W = left_planes.shape
     o, n = out[d:], W - d
     lp, rp = left_planes[0, y, d:], right_planes[0, y, :n]
@@ -58,7 +58,7 @@ def census_cost(words_left, words_right, out, table):
 
     ``words_*`` (H, W, n_words) uint64 census strings; ``out`` (D, H, W), prefilled with the
     invalid cost; ``table`` (n_bits + 1,) in ``out``'s dtype: ``k / n_bits`` as
-    :func:`stereo_edu.ref.cost._census` rounds it, so the result equals NumPy's to the bit.
+    :func:`stereo_edu.ref.cost.census_volume` rounds it, so the result equals NumPy's to the bit.
     """
     D, H, W = out.shape
     for y in numba.prange(H):
@@ -69,7 +69,7 @@ def census_cost(words_left, words_right, out, table):
 @numba.njit(cache=True, parallel=True, nogil=True)
 def ad_cost(left_planes, right_planes, out, inv_channels):
     """Fill ``out[d, y, x]`` (x >= d) with the mean over channels of ``|left - right(x - d)|``,
-    ``*_planes`` (C, H, W), equal to :func:`stereo_edu.ref.cost._ad` to the bit."""
+    ``*_planes`` (C, H, W), equal to :func:`stereo_edu.ref.cost.ad_volume` to the bit."""
     D, H, W = out.shape
     for y in numba.prange(H):
         for d in range(D):
@@ -82,7 +82,7 @@ def census_words(padded, offsets, out):
 
     ``padded`` (n, H + 2r, W + 2r): grey images with ``r`` rows and columns of +inf around them;
     ``offsets`` (n_bits, 2): the window's (dy, dx), bit k of word k // 64 for offset k.  The
-    same comparisons as :func:`stereo_edu.ref.cost._census_words`, so the same bits.
+    same comparisons as :func:`stereo_edu.ref.cost.census_words`, so the same bits.
     """
     n, H, W, _ = out.shape
     r = (padded.shape[1] - H) // 2

@@ -20,8 +20,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .cost import _popcount
-from .sgm import _DX, p2_row
+from .cost import popcount
+from .sgm import DX, p2_row
 
 #: As in :mod:`.sgm`: no NaN reaches these loops; ``min`` may become vector instructions.
 _jit = numba.njit(cache=True, nogil=True, fastmath={"nnan", "nsz"})
@@ -59,11 +59,11 @@ def _cost_row(wl, wr, il, ir, table, invalid, hamming, total, out):
         n, start = min(D, x + 1), np.uint64(W - 1 - x)
         a = wl[0, x]
         for d in range(n):
-            hamming[d] = np.int16(_popcount(a ^ wr[0, start + np.uint64(d)]))
+            hamming[d] = np.int16(popcount(a ^ wr[0, start + np.uint64(d)]))
         for k in range(1, n_words):
             a = wl[k, x]
             for d in range(n):
-                hamming[d] += np.int16(_popcount(a ^ wr[k, start + np.uint64(d)]))
+                hamming[d] += np.int16(popcount(a ^ wr[k, start + np.uint64(d)]))
         if C == 3:                                  # colour: the three channels in one loop
             a0, a1, a2 = il[0, x], il[1, x], il[2, x]
             for d in range(n):
@@ -241,7 +241,7 @@ def _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, grey,
             k = k0 + 1 + j
             if use[k]:
                 _vertical(cost, rows[i % 2, j], rows[1 - i % 2, j], m[i % 2, j], m[1 - i % 2, j],
-                          p2rows[1 + j], p1f, _DX[k], i == 0, acc, add)
+                          p2rows[1 + j], p1f, DX[k], i == 0, acc, add)
                 add = True
         if not add:                                 # no path of this half is used
             acc[:] = 0

@@ -1,4 +1,4 @@
-"""The guided filter on a cost volume (:func:`stereo_edu.ref.aggregate.guided`), compiled.
+"""The guided filter on a cost volume (:func:`stereo_edu.ref.guided.guided`), compiled.
 
 Written once more so that each disparity plane is filtered in one pass from the top row
 down while its rows are in cache.  NumPy and OpenCV take the four box filters of a plane
@@ -8,16 +8,14 @@ several (H, W) planes; compiled, a row of window sums of ``[p, I p]`` gives a ro
 keeps only the ``2 r + 2`` rows in its windows.  The window sums are sliding ones: down
 each column a row enters and a row leaves the float64 column sums, and along a row the
 sums are differences of a float64 running sum; everything else is in the cost's dtype,
-step for step as :func:`stereo_edu.ref.aggregate._guided_fast` computes it.  The guide's
-statistics are the same for every plane, so NumPy computes them once.
+step for step as the NumPy ``"fast"`` version computes it.  The guide's statistics
+are the same for every plane, so the caller computes them once, in NumPy, and passes them in.
 """
 
 from __future__ import annotations
 
 import numba
 import numpy as np
-
-from ..aggregate import _guide_stats, _pairs, _work_dtype
 
 #: The inner loops run ``for x in range(n)`` over 1-D views of contiguous rows, so that
 #: they vectorise; no ``fastmath``, so that the sums keep their order.
@@ -176,15 +174,3 @@ def guided_volume(cost, img, mu, M, pair, inv_n, r):
         run = np.empty((C + 1, W + 2 * r + 1), np.float64)
         _plane(cost[d], img, mu, M, pair, inv_n, r, out[d], ring, col, s, run)
     return out
-
-
-def guided(cost: np.ndarray, img: np.ndarray, radius: int, eps: float) -> np.ndarray:
-    """The guided filter of the caller's checked ``cost`` (D, H, W) with the guide ``img``
-    (C, H, W) float64, in float64 if ``cost`` is, else float32."""
-    dtype, C = _work_dtype(cost), len(img)
-    inv_n, mu, upper = _guide_stats(img, radius, eps, scaled=True)
-    pair = np.empty((C, C), np.int64)
-    for k, (i, j) in enumerate(_pairs(C)):
-        pair[i, j] = pair[j, i] = k
-    return guided_volume(np.ascontiguousarray(cost, dtype), img.astype(dtype), mu.astype(dtype),
-                         upper.astype(dtype), pair, inv_n.astype(dtype), radius)

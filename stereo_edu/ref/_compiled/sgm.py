@@ -21,7 +21,8 @@ import numpy as np
 #: Order of the eight SGM directions (dy, dx) in the ``p2`` stack the kernels take:
 #: the forward pass (top row first) runs the first four, the backward pass the others.
 ORDER = ((0, 1), (1, -1), (1, 0), (1, 1), (0, -1), (-1, 1), (-1, 0), (-1, -1))
-_DX = np.array([dx for _, dx in ORDER])
+#: The column step dx of each direction of :data:`ORDER`.
+DX = np.array([dx for _, dx in ORDER])
 
 #: No NaN reaches these loops (the public functions check their inputs), which lets the
 #: compiler turn ``min`` into vector instructions; additions keep their order.  The inner
@@ -135,7 +136,7 @@ def _pass(cost, out, use, p1, p2, backward):
             for j in range(3):
                 k = k0 + 1 + j
                 if use[k]:
-                    _vertical(cost, out, y, prev[j], cur[j], m[j], p1, p2[k], _DX[k], i == 0)
+                    _vertical(cost, out, y, prev[j], cur[j], m[j], p1, p2[k], DX[k], i == 0)
             i += 1
 
 

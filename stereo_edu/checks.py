@@ -11,11 +11,13 @@ import numbers
 
 import numpy as np
 
-__all__ = ["as_image", "check_pair", "check_max_disp", "check_volume", "check_disp", "check_mask",
-           "check_radius", "check_cost_images", "check_number", "check_int", "check_positive_int"]
+__all__ = ["describe", "as_image", "check_pair", "check_max_disp", "check_volume", "check_disp", "check_mask",
+           "check_radius", "check_cost_images", "check_number", "check_int", "check_positive_int",
+           "check_bool", "check_choice", "work_dtype"]
 
 
-def _describe(x) -> str:
+def describe(x) -> str:
+    """``x`` in a few words for an error message: an array by its shape and dtype, else its repr."""
     if isinstance(x, np.ndarray):
         return f"an array of shape {x.shape} and dtype {x.dtype}"
     return f"{type(x).__name__} {x!r}"[:120]
@@ -28,7 +30,7 @@ def as_image(image, name: str = "image") -> np.ndarray:
     in [0, 1] and be finite.  A ``(H, W)`` grey image gains a channel axis.
     """
     if not isinstance(image, np.ndarray):
-        raise ValueError(f"{name} must be a NumPy array (H, W) or (H, W, 3), got {_describe(image)}")
+        raise ValueError(f"{name} must be a NumPy array (H, W) or (H, W, 3), got {describe(image)}")
     if image.ndim == 2:
         image = image[:, :, None]
     if image.ndim != 3 or image.shape[2] not in (1, 3):
@@ -67,7 +69,7 @@ def check_pair(left, right) -> tuple[np.ndarray, np.ndarray]:
 def check_max_disp(max_disp, width: int) -> int:
     """``max_disp`` must be an int with ``1 <= max_disp <= width``."""
     if isinstance(max_disp, bool) or not isinstance(max_disp, numbers.Integral):
-        raise ValueError(f"max_disp must be a positive integer, got {_describe(max_disp)}")
+        raise ValueError(f"max_disp must be a positive integer, got {describe(max_disp)}")
     if not 1 <= max_disp <= width:
         raise ValueError(
             f"max_disp must be in 1..{width} (the image width), got {max_disp}; "
@@ -79,7 +81,7 @@ def check_max_disp(max_disp, width: int) -> int:
 def check_volume(cost, name: str = "cost") -> np.ndarray:
     """A cost volume is a finite float ``(D, H, W)`` array."""
     if not isinstance(cost, np.ndarray) or cost.ndim != 3:
-        raise ValueError(f"{name} must be a (D, H, W) array, got {_describe(cost)}")
+        raise ValueError(f"{name} must be a (D, H, W) array, got {describe(cost)}")
     if not np.issubdtype(cost.dtype, np.floating):
         raise ValueError(f"{name} must be a float array, got dtype {cost.dtype}")
     if not np.isfinite(cost).all():
@@ -90,7 +92,7 @@ def check_volume(cost, name: str = "cost") -> np.ndarray:
 def check_disp(disp, name: str = "disp", shape: tuple[int, int] | None = None) -> np.ndarray:
     """A disparity map is a real ``(H, W)`` array (NaN = no estimate), of ``shape`` if given."""
     if not isinstance(disp, np.ndarray) or disp.ndim != 2:
-        raise ValueError(f"{name} must be a (H, W) array, got {_describe(disp)}")
+        raise ValueError(f"{name} must be a (H, W) array, got {describe(disp)}")
     if not (np.issubdtype(disp.dtype, np.floating) or np.issubdtype(disp.dtype, np.integer)):
         raise ValueError(f"{name} must be a real-valued array, got dtype {disp.dtype}")
     if shape is not None and disp.shape != tuple(shape):
@@ -101,7 +103,7 @@ def check_disp(disp, name: str = "disp", shape: tuple[int, int] | None = None) -
 def check_mask(mask, name: str, shape: tuple[int, int]) -> np.ndarray:
     """A mask is a boolean array of ``shape``."""
     if not isinstance(mask, np.ndarray) or mask.dtype != bool:
-        raise ValueError(f"{name} must be a boolean array of shape {tuple(shape)}, got {_describe(mask)}")
+        raise ValueError(f"{name} must be a boolean array of shape {tuple(shape)}, got {describe(mask)}")
     if mask.shape != tuple(shape):
         raise ValueError(f"{name} must have shape {tuple(shape)}, got {mask.shape}")
     return mask
@@ -153,8 +155,20 @@ def check_int(name: str, value, lo: int, hi: int, what: str) -> int:
     return int(value)
 
 
-def check_positive_int(value, name: str, hint: str = "") -> int:
+def check_positive_int(name: str, value, hint: str = "") -> int:
     """An integer ``>= 1`` (a width, a count, a size); ``hint`` follows "a positive integer"."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
         raise ValueError(f"{name} must be a positive integer{hint}, got {value!r}")
     return int(value)
+
+
+def check_choice(name: str, value, known: tuple[str, ...]) -> str:
+    """``value`` must be one of the names ``known`` (an ``impl=``, a mode, a method)."""
+    if not isinstance(value, str) or value not in known:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, known))}, got {value!r}")
+    return value
+
+
+def work_dtype(x: np.ndarray) -> np.dtype:
+    """The dtype a stage computes in: float64 stays float64, everything else is float32."""
+    return np.dtype(np.float64) if x.dtype == np.float64 else np.dtype(np.float32)

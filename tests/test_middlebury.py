@@ -6,7 +6,7 @@ from PIL import Image
 
 import stereo_edu as se
 from stereo_edu.data.samples import iter_dataset, load_middlebury_classic
-from tests.test_samples import _write_scene
+from tests.helpers import write_scene
 
 
 def _classic_scene(folder, rng, left, right, disp, *, H=5, W=7, top=200):
@@ -148,7 +148,7 @@ def test_iter_dataset_mixed_tree(tmp_path, rng):
     _classic_scene(data / "middlebury2001" / "tsukuba", rng, "im3.png", "im4.png", "disp3.pgm")
     _classic_scene(data / "middlebury2003" / "cones", rng, "im2.png", "im6.png", "disp2.png", W=450)
     (data / "MiddEval3" / "trainingQ").mkdir(parents=True)
-    _write_scene(data / "MiddEval3" / "trainingQ" / "Toy", rng)
+    write_scene(data / "MiddEval3" / "trainingQ" / "Toy", rng)
     (data / "middlebury2005" / "downloads").mkdir()                  # not a scene: skipped
     (data / ".cache" / "venus").mkdir(parents=True)                   # hidden: skipped
     names = ["Toy", "middlebury2001/tsukuba", "middlebury2003/cones", "middlebury2005/Art",

@@ -1,6 +1,6 @@
 """Input validation of the torch twins, one helper per kind of argument.
 
-The twin of :mod:`stereo_edu._checks`: each raises a ``ValueError`` that names the
+The twin of :mod:`stereo_edu.checks`: each raises a ``ValueError`` that names the
 argument, says what was expected and shows what came.
 """
 
@@ -46,3 +46,20 @@ def check_cost(cost, name: str = "cost") -> None:
     if cost.ndim != 4 or not cost.is_floating_point():
         raise ValueError(f"{name} must be a float tensor (B, D, H, W), got shape {tuple(cost.shape)} "
                          f"and dtype {cost.dtype}")
+
+
+def check_device(device) -> str:
+    """``device`` as a torch device string, or a ValueError that names it: not a device, or one
+    this machine does not have."""
+    if not isinstance(device, str | torch.device):
+        raise ValueError(f"device must be a string such as 'cpu' or 'cuda', got {device!r}")
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, ValueError):
+        raise ValueError(f"device {str(device)!r} is not a torch device (expected 'cpu', 'cuda', "
+                         "'cuda:1', ...)") from None
+    if parsed.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {str(device)!r}: torch sees no CUDA device here")
+    if parsed.type == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(f"device {str(device)!r}: torch sees no MPS device here")
+    return str(parsed)

@@ -1,4 +1,4 @@
-"""Which implementation a stage with a compiled twin runs: its ``impl`` argument, resolved here.
+"""The one ``impl`` vocabulary: which implementation a stage with a compiled twin runs.
 
 Every stage of :mod:`stereo_edu.ref` that has a compiled twin (:mod:`stereo_edu.ref._compiled`)
 takes ``impl``: ``"numpy"`` (or, for SGM, one of its two NumPy versions) is the teaching code,

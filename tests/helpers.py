@@ -1,0 +1,163 @@
+"""What several test modules share: tolerances, seeded networks and the files the loaders read."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from PIL import Image
+from torch import nn
+
+from stereo_edu.data.io import write_pfm
+from stereo_edu.nn.disparity import disparity_loss
+from stereo_edu.nn.images import to_batch
+from stereo_edu.nn.model import ModelConfig, StereoNet
+
+TIGHT = dict(rtol=1e-7, atol=1e-9)      # float64 references against torch
+LOOSE = dict(rtol=1e-4, atol=1e-5)      # float32
+DTYPES = [(np.float64, torch.float64, TIGHT), (np.float32, torch.float32, LOOSE)]
+
+
+def window_slices(y: int, x: int, r: int, H: int, W: int) -> tuple[slice, slice]:
+    """The (2 r + 1)-square window of pixel (y, x), cut at the border of an H x W image."""
+    return slice(max(y - r, 0), min(y + r + 1, H)), slice(max(x - r, 0), min(x + r + 1, W))
+
+
+def random_images(rng, H: int = 5, W: int = 7, C: int = 3) -> list[np.ndarray]:
+    """Two random float32 images (H, W, C) in [0, 1]."""
+    return [rng.random((H, W, C)).astype(np.float32) for _ in range(2)]
+
+
+def patchy_image(rng, H: int, W: int) -> np.ndarray:
+    """A few colours, two of them within 20/255 of each other: arms and supports of every length."""
+    palette = np.array([[0.20, 0.30, 0.40], [0.25, 0.33, 0.42], [0.80, 0.10, 0.50]], np.float32)
+    return palette[rng.choice(3, size=(H, W), p=[0.5, 0.35, 0.15])]
+
+
+def to_tensor(x: np.ndarray, dtype: torch.dtype) -> torch.Tensor:
+    """An array as a tensor of ``dtype``."""
+    return torch.from_numpy(np.ascontiguousarray(x)).to(dtype)
+
+
+def randomize(module: nn.Module, rng) -> nn.Module:
+    """Seeded random weights and random BN running statistics, so that BN is really tested.
+
+    Conv weights are uniform with variance ``1 / fan_in``, so that activations stay of order 1
+    through the 18 layers of the extractor and float32 keeps its digits.
+    """
+    with torch.no_grad():
+        for name, tensor in list(module.named_parameters()) + list(module.named_buffers()):
+            if not tensor.is_floating_point():
+                continue
+            if "running_var" in name or "bn.weight" in name:
+                values = rng.uniform(0.5, 1.5, tensor.shape)
+            elif tensor.ndim > 1:                                   # a conv weight (out, in, *k)
+                values = rng.uniform(-1, 1, tensor.shape) * np.sqrt(3 / np.prod(tensor.shape[1:]))
+            else:                                                   # biases, BN beta, running_mean
+                values = rng.uniform(-0.5, 0.5, tensor.shape)
+            tensor.copy_(torch.from_numpy(values))
+    return module.eval()
+
+
+def state(module: nn.Module) -> dict[str, np.ndarray]:
+    """A module's state dict as NumPy arrays."""
+    return {k: v.detach().numpy() for k, v in module.state_dict().items()}
+
+
+def randomize_batch_norms(net: nn.Module, rng) -> nn.Module:
+    """Seeded random statistics and affine weights in every batch norm of ``net``, so that the
+    references are tested with batch norm doing something."""
+    with torch.no_grad():
+        for module in net.modules():
+            if isinstance(module, nn.BatchNorm2d | nn.BatchNorm3d):
+                n = module.num_features
+                for tensor, values in ((module.running_mean, rng.normal(0, 0.2, n)),
+                                       (module.running_var, rng.uniform(0.3, 2.0, n)),
+                                       (module.weight, rng.uniform(0.5, 1.5, n)),
+                                       (module.bias, rng.normal(0, 0.2, n))):
+                    tensor.copy_(torch.from_numpy(values))
+    return net
+
+
+def random_net(rng, config: ModelConfig, dtype=torch.float64) -> StereoNet:
+    """A StereoNet in eval mode: random weights, random batch-norm statistics, a cost with some range.
+
+    Scaling layer 37 and the proposals' last layer spreads the cost over several units, so that
+    the disparity varies from pixel to pixel and a wrong step shows in it.
+    """
+    torch.manual_seed(int(rng.integers(1 << 31)))
+    net = StereoNet(config).to(dtype).eval()
+    randomize_batch_norms(net, rng)
+    with torch.no_grad():
+        net.cost_net.layer37.weight.mul_(30)
+        if net.aggregation is not None and hasattr(net.aggregation, "proposal"):
+            net.aggregation.proposal.conv_g.weight.mul_(10)
+    return net
+
+
+def as_batch(image: np.ndarray) -> torch.Tensor:
+    """An (H, W, C) image as a (1, C, H, W) tensor, sharing its dtype."""
+    return to_batch(image)                                                            # (1, C, H, W)
+
+
+def one_training_step(rng, cfg: ModelConfig) -> tuple[StereoNet, dict]:
+    """One Adam step of a fresh network on a random batch; returns it and its state before.
+
+    Checks on the way that the loss is finite and positive and that every parameter has a
+    finite gradient (a stage cut off from the loss would have none).
+    """
+    torch.manual_seed(0)
+    net = StereoNet(cfg).train()
+    optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
+    left, right = torch.rand(2, 2, 3, 16, 24)
+    disp_gt = torch.from_numpy(rng.uniform(0, 7, (2, 16, 24)).astype(np.float32))
+    disp_gt[:, :4] = float("nan")                                    # pixels without ground truth
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    loss = disparity_loss(net(left, right), disp_gt, cfg.max_disp)
+    optimizer.zero_grad()
+    loss.backward()
+    assert torch.isfinite(loss) and loss > 0
+    grads = {k: p.grad for k, p in net.named_parameters()}
+    assert all(g is not None and torch.isfinite(g).all() for g in grads.values()), \
+        [k for k, g in grads.items() if g is None]
+    optimizer.step()
+    return net, before
+
+
+def assert_runs_the_network(disp, model, pair):
+    """``disp`` (from se.match) is what ``model`` gives on the uint8 ``pair`` scaled to [0, 1]."""
+    assert disp.shape == pair[0].shape[:2] and disp.dtype == np.float32 and np.isfinite(disp).all()
+    tensors = [to_batch(im) for im in pair]
+    with torch.no_grad():
+        want = model(*tensors)[0].numpy()
+    np.testing.assert_allclose(disp, want, atol=1e-5)
+    assert disp.std() > 0.1
+
+
+def write_scene(folder, rng, H=6, W=9):
+    """A random MiddEval3 scene folder (images, PFM ground truth with one inf, mask, calib.txt); its
+    ground truth back."""
+    folder.mkdir()
+    for name in ("im0.png", "im1.png"):
+        Image.fromarray(rng.integers(0, 256, (H, W, 3), dtype=np.uint8)).save(folder / name)
+    disp = rng.uniform(0, 5, (H, W)).astype(np.float32)
+    disp[0, 0] = np.inf
+    write_pfm(folder / "disp0GT.pfm", disp)
+    mask = np.full((H, W), 255, np.uint8)
+    mask[0, 0], mask[1, 1] = 0, 128
+    Image.fromarray(mask).save(folder / "mask0nocc.png")
+    (folder / "calib.txt").write_text(CALIB)
+    return disp
+
+
+# A MiddEval3 calib.txt (Motorcycle's).
+CALIB = """cam0=[999.421 0 294.182; 0 999.421 252.932; 0 0 1]
+cam1=[999.421 0 326.96; 0 999.421 252.932; 0 0 1]
+doffs=32.778
+baseline=193.001
+width=741
+height=497
+ndisp=70
+isint=0
+vmin=7
+vmax=65
+"""
