@@ -22,7 +22,10 @@ from .data.io import atomic_write, read_calib, read_pair, write_kitti_disp, writ
 from .data.samples import dataset_pairs, load_sample, sample_files, sample_names
 from .metrics import evaluate
 from .pipeline import PRESETS, match
+from .ref.aggregate import METHODS as AGGREGATION_METHODS
+from .ref.cost import COSTS
 from .ref.disparity import SUBPIXEL_FITS
+from .ref.model import AGGREGATIONS as NETWORK_AGGREGATIONS
 from .registry import check_method, costs, get_cost, get_matcher, methods
 
 OUTPUT_SUFFIXES = (".pfm", ".png", ".npy")
@@ -320,13 +323,6 @@ def cmd_download(args) -> int:
     return 0
 
 
-_TRAIN_FLAGS = ("steps", "batch", "crop", "features", "proposals", "max_disp", "aggregation",
-                "guidance_width", "cost", "fusion", "proposal_stream", "windows", "soft_argmin_radius",
-                "loss", "background", "optimizer", "lr", "schedule", "seed",
-                "bf16", "checkpoint_every", "val_every", "val_pairs", "val_motorcycle", "real",
-                "real_fraction", "jitter")
-
-
 def _size(text: str) -> tuple[int, int]:
     try:
         h, w = (int(v) for v in text.lower().split("x"))
@@ -340,19 +336,18 @@ def _windows(text: str) -> tuple[str, ...]:
 
 
 def cmd_train(args) -> int:
-    import dataclasses
-
     from .train import TrainConfig, train
 
-    given = {k: getattr(args, k) for k in _TRAIN_FLAGS if getattr(args, k) is not None}
+    # Every field of TrainConfig is a flag of this command (--init and --device are read apart).
+    fields = [f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("init", "device")]
+    given = {k: getattr(args, k) for k in fields if getattr(args, k) is not None}
     device = {} if args.device is None else {"device": args.device}
     if args.resume:
         if given or args.init is not None:
             flags = ", ".join("--" + k.replace("_", "-") for k in [*given, *(["init"] if args.init else [])])
             raise ValueError(f"--resume continues with the stored settings; leave out {flags} "
                              "(only --device may change)")
-        cfg = (None if args.device is None
-               else dataclasses.replace(_stored_config(args.out), device=args.device))
+        cfg = None                               # the stored settings, read once by train()
     elif args.init is not None:
         cfg = TrainConfig.fine_tune(args.init, **given, **device)
     else:
@@ -360,7 +355,8 @@ def cmd_train(args) -> int:
     import torch.distributed as dist
 
     try:
-        result = train(cfg, args.out, resume=args.resume, progress=not args.quiet)
+        result = train(cfg, args.out, resume=args.resume, progress=not args.quiet,
+                       device=args.device if args.resume else None)
     finally:
         if dist.is_available() and dist.is_initialized():       # under torchrun
             dist.destroy_process_group()
@@ -421,14 +417,6 @@ def cmd_interpolate(args) -> int:
     return 0
 
 
-def _stored_config(out):
-    from .nn.model import load_checkpoint
-    from .train import CHECKPOINT, TrainConfig
-
-    _, ckpt = load_checkpoint(Path(out) / CHECKPOINT)
-    return TrainConfig.from_dict(ckpt.get("extra", {}).get("train", {}))
-
-
 def cmd_compare(args) -> int:
     from .compare import compare, scoreboard
 
@@ -451,10 +439,11 @@ def cmd_list(args) -> int:
 
 def _add_match_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", default="box",
-                   help="an aggregation method, a learned network (two-stream, census+two-stream, "
-                        f"ad-census+two-stream), a pipeline ({', '.join(PRESETS)}, best-learned) or a "
-                        "baseline (opencv-sgbm); stereo-edu list names them; default box")
-    p.add_argument("--cost", help="matching cost of a classical method (stereo-edu list); default ad")
+                   help=f"an aggregation method ({', '.join(['wta', *AGGREGATION_METHODS])}), a learned "
+                        "network (two-stream, census+two-stream, ad-census+two-stream), a pipeline "
+                        f"({', '.join(PRESETS)}, best-learned) or a baseline (opencv-sgbm); stereo-edu list "
+                        "names them all; default box")
+    p.add_argument("--cost", help=f"matching cost of a classical method ({', '.join(COSTS)}); default ad")
     p.add_argument("--checkpoint", help="trained network for --method two-stream or census+two-stream "
                                         "(default: the shipped one in data/checkpoints)")
     p.add_argument("-p", "--param", type=_parse_param, action="append", default=[], metavar="KEY=VALUE",
@@ -544,8 +533,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--proposals", type=int, help="G; default 4 (ModelConfig: 8; the paper gives no G)")
     t.add_argument("--max-disp", type=int,
                    help="default 64 (ModelConfig: 192, as in GC-Net; the paper gives none)")
-    t.add_argument("--aggregation", help="two-stream, no-guidance, no-proposals, none, box, guided")
+    t.add_argument("--aggregation", help=", ".join(NETWORK_AGGREGATIONS) + "; default two-stream")
     t.add_argument("--guidance-width", type=int)
+    t.add_argument("--census-radius", type=int, metavar="R",
+                   help="window radius of --cost census and ad-census; default 3")
     t.add_argument("--fusion", choices=("max", "sum"),
                    help="two-stream fusion: max (default, Eq. (5) as written) or sum (guidance-weighted)")
     t.add_argument("--cost", help="learned (default: the paper's network), or census / ad-census / ad: "
@@ -573,6 +564,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--checkpoint-every", type=int, metavar="N")
     t.add_argument("--val-every", type=int, metavar="N")
     t.add_argument("--val-pairs", type=int, metavar="N")
+    t.add_argument("--val-size", type=_size, metavar="HxW",
+                   help="size of the held-out synthetic pairs; default 128x256")
     t.add_argument("--no-val-motorcycle", dest="val_motorcycle", action="store_const", const=False,
                    help="validate on the synthetic pairs only")
     t.add_argument("--real", metavar="FOLDER", nargs="+",

@@ -51,8 +51,10 @@ import numpy as np
 import torch
 
 from . import memory
-from ._checks import check_int, check_number, check_positive_int
+from .checks import check_int, check_number, check_positive_int
+from .nn.checks import check_device
 from .nn.disparity import disparity_loss, likelihood_loss
+from .nn.images import to_batch
 from .nn.model import ModelConfig, StereoNet, load_checkpoint, save_checkpoint
 from .ref.model import AGGREGATIONS
 from .ref.windows import WINDOWS
@@ -174,7 +176,7 @@ class TrainConfig:
 
     def __post_init__(self):
         for name in ("steps", "batch", "features", "proposals", "max_disp", "guidance_width", "val_pairs"):
-            check_positive_int(getattr(self, name), name)
+            check_positive_int(name, getattr(self, name))
         for name in ("seed", "checkpoint_every", "val_every"):
             check_int(name, getattr(self, name), 0, 2**31 - 1, "an integer >= 0")
         for name in ("crop", "val_size"):
@@ -364,16 +366,14 @@ def predict(model: StereoNet, left: np.ndarray, right: np.ndarray, max_disp: int
     ``max_disp`` (even) may differ from the one the model was built with: the weights do not
     depend on it.  The model's training mode is restored afterwards.
     """
-    from .learned import with_max_disp
 
     was_training = model.training
-    net = with_max_disp(model, max_disp or model.config.max_disp).eval()
+    net = model.with_max_disp(max_disp or model.config.max_disp).eval()
     param = next(model.parameters())
-    to_t = lambda im: (torch.from_numpy(np.ascontiguousarray(im)).permute(2, 0, 1)[None]  # noqa: E731
-                       .to(param.device, param.dtype) / (255.0 if im.dtype == np.uint8 else 1.0))
+    left, right = (to_batch(im, dtype=param.dtype, device=param.device) for im in (left, right))
     try:
         with torch.no_grad(), _autocast(param.device, bf16):
-            disp = net(to_t(left), to_t(right))[0]
+            disp = net(left, right)[0]
     finally:
         model.train(was_training)
     return disp.float().cpu().numpy()
@@ -613,8 +613,108 @@ def _rng_state(device: torch.device) -> dict:
     return state
 
 
+@dataclass
+class RunState:
+    """What a run carries from step to step and, in its checkpoint, from session to session."""
+
+    cfg: TrainConfig
+    step: int = 0
+    seconds: float = 0.0                       # training wall time over all sessions
+    history: list = dataclasses.field(default_factory=list)       # one dict a validation
+    losses: list = dataclasses.field(default_factory=list)        # the step losses since the last one
+    skipped: int = 0                           # steps whose gradients were not finite
+    lineage: dict | None = None                # the fine-tuned-from checkpoint, if any
+
+    def extra(self, world: int) -> dict:
+        """The checkpoint's ``extra`` entry, without the random states."""
+        extra = {"step": self.step, "seconds": self.seconds, "train": self.cfg.to_dict(), "world_size": world,
+                 "history": json.dumps(self.history), "losses": json.dumps(self.losses),
+                 "skipped": self.skipped}
+        if self.lineage is not None:
+            extra["init"] = self.lineage
+        return extra
+
+
+def _resumed(cfg: TrainConfig | None, out: Path, device: str | None):
+    """The model, checkpoint and state of the run in ``out``; ``cfg``, if given, must be its settings
+    (``device`` may differ), and ``device`` replaces the stored one."""
+    model, ckpt = load_checkpoint(out / CHECKPOINT)
+    extra = ckpt.get("extra", {})
+    if "train" not in extra or "optimizer" not in ckpt:
+        raise ValueError(f"{out / CHECKPOINT} is a model file, not a training checkpoint (no "
+                         "optimizer or training settings in it)")
+    stored = TrainConfig.from_dict(extra["train"])
+    if cfg is not None:
+        diff = [k for k, v in stored.to_dict().items() if k != "device" and cfg.to_dict()[k] != v]
+        if diff:
+            raise ValueError(f"{out / CHECKPOINT} was trained with other settings: "
+                             + "; ".join(f"{k} = {stored.to_dict()[k]!r} (stored) vs {cfg.to_dict()[k]!r}"
+                                         for k in diff))
+    device = device if device is not None else (cfg.device if cfg is not None else stored.device)
+    cfg = dataclasses.replace(stored, device=device)
+    state = RunState(cfg, int(extra["step"]), float(extra["seconds"]), json.loads(extra["history"]),
+                     json.loads(extra["losses"]), int(extra["skipped"]), extra.get("init"))
+    torch.set_rng_state(extra["rng"]["torch"])
+    return model, ckpt, state
+
+
+def _built(cfg: TrainConfig):
+    """A new run: the seeded model (from ``cfg.init`` when fine-tuning) and its state."""
+    torch.manual_seed(cfg.seed)
+    model = StereoNet(cfg.model_config())
+    lineage = _init_from(model, cfg) if cfg.init is not None else None
+    return model, RunState(cfg, lineage=lineage)
+
+
+def _placed(model: StereoNet, cfg: TrainConfig, ckpt: dict | None, world: int):
+    """The model on its device with its optimizer (both restored from ``ckpt``), and the module to
+    step (a DistributedDataParallel wrapper under torchrun)."""
+    device = torch.device(check_device(cfg.device))
+    if device.type == "cpu" and cfg.cost == "learned":
+        h, w = cfg.crop
+        memory.check(memory.train_bytes(cfg.crop, cfg.batch, cfg.max_disp, cfg.features),
+                     f"a training step on {cfg.batch} crop(s) of {h}x{w} at max_disp {cfg.max_disp} "
+                     f"with F = {cfg.features}",
+                     "a smaller --crop, --batch or --max-disp would fit")
+    if ckpt is not None and device.type == "cuda" and "cuda" in ckpt["extra"]["rng"]:
+        torch.cuda.set_rng_state(ckpt["extra"]["rng"]["cuda"], device)
+    model.to(device).train()
+    optimizer = make_optimizer(cfg, model.parameters())
+    if ckpt is not None:
+        optimizer.load_state_dict(ckpt["optimizer"])
+    net = model
+    if world > 1:
+        net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device] if device.type == "cuda"
+                                                        else None)
+    return device, optimizer, net
+
+
+def _save(path: Path, model, optimizer, state: RunState, world: int, device, *, with_optimizer: bool) -> None:
+    """``model.pt`` / ``best.pt`` (the weights) or ``checkpoint.pt`` (with the optimizer and the random
+    states, so that a resumed run takes the same steps)."""
+    extra = state.extra(world)
+    if with_optimizer:
+        extra["rng"] = _rng_state(device)
+    save_checkpoint(path, model, optimizer=optimizer if with_optimizer else None, extra=extra)
+
+
+def _validated(state: RunState, model, val, moto, out: Path) -> dict:
+    """One row of the history: the losses since the last row, the held-out synthetic pairs, Motorcycle."""
+    cfg, step = state.cfg, state.step
+    row = {"step": step, "seconds": round(state.seconds, 1), "lr": _lr_at(cfg, step - 1),
+           "loss": float(np.mean(state.losses)), "skipped": state.skipped}
+    for prefix, pairs in (("val", val), ("motorcycle", [moto] if moto is not None else [])):
+        if pairs:
+            m = validate(model, pairs, bf16=cfg.bf16)
+            row.update({f"{prefix}_{k}": m[k] for k in ("epe", "bad1", "bad2", "bad3", "d1", "seconds")})
+    state.history.append(row)
+    state.losses.clear()
+    _write_history(out / HISTORY, state.history)
+    return row
+
+
 def train(cfg: TrainConfig | None, out, *, resume: bool = False, progress: bool = True,
-          stop_after: int | None = None) -> dict:
+          stop_after: int | None = None, device: str | None = None) -> dict:
     """Train a :class:`~stereo_edu.nn.model.StereoNet` as ``cfg`` says, writing into the folder ``out``.
 
     Parameters
@@ -631,6 +731,8 @@ def train(cfg: TrainConfig | None, out, *, resume: bool = False, progress: bool 
         A tqdm bar with the running loss and EPE.
     stop_after : int, optional
         Return after this step (checkpointing it), as if killed there: for tests and chapters.
+    device : str, optional
+        With ``resume``: continue on this device instead of the stored one (the steps are the same).
 
     Returns
     -------
@@ -642,52 +744,17 @@ def train(cfg: TrainConfig | None, out, *, resume: bool = False, progress: bool 
         raise ValueError(f"cfg must be a TrainConfig (or None with resume=True), got {type(cfg).__name__}")
     if not isinstance(out, str | os.PathLike) or not str(out).strip():
         raise ValueError(f"out must be a folder name, got {out!r}")
+    if device is not None and not resume:
+        raise ValueError("device= is for resume=True; a new run takes TrainConfig.device")
     out = Path(out)
     rank, world = _distributed()
     _check_out(out, resume)
-    step, seconds, history, losses, skipped, ckpt, lineage = 0, 0.0, [], [], 0, None, None
     if resume:
-        model, ckpt = load_checkpoint(out / CHECKPOINT)
-        extra = ckpt.get("extra", {})
-        if "train" not in extra or "optimizer" not in ckpt:
-            raise ValueError(f"{out / CHECKPOINT} is a model file, not a training checkpoint (no "
-                             "optimizer or training settings in it)")
-        stored = TrainConfig.from_dict(extra["train"])
-        if cfg is not None:
-            diff = [k for k, v in stored.to_dict().items() if k != "device" and cfg.to_dict()[k] != v]
-            if diff:
-                raise ValueError(f"{out / CHECKPOINT} was trained with other settings: "
-                                 + "; ".join(f"{k} = {stored.to_dict()[k]!r} (stored) vs {cfg.to_dict()[k]!r}"
-                                             for k in diff))
-        cfg = stored if cfg is None else dataclasses.replace(stored, device=cfg.device)
-        step, seconds, skipped = int(extra["step"]), float(extra["seconds"]), int(extra["skipped"])
-        history, losses = json.loads(extra["history"]), json.loads(extra["losses"])
-        lineage = extra.get("init")
-        torch.set_rng_state(extra["rng"]["torch"])
+        model, ckpt, state = _resumed(cfg, out, device)
     else:
-        torch.manual_seed(cfg.seed)
-        model = StereoNet(cfg.model_config())
-        if cfg.init is not None:
-            lineage = _init_from(model, cfg)
-    from .learned import check_device
-
-    device = torch.device(check_device(cfg.device))
-    if device.type == "cpu" and cfg.cost == "learned":
-        h, w = cfg.crop
-        memory.check(memory.train_bytes(cfg.crop, cfg.batch, cfg.max_disp, cfg.features),
-                     f"a training step on {cfg.batch} crop(s) of {h}x{w} at max_disp {cfg.max_disp} "
-                     f"with F = {cfg.features}",
-                     "a smaller --crop, --batch or --max-disp would fit")
-    if ckpt is not None and device.type == "cuda" and "cuda" in extra["rng"]:
-        torch.cuda.set_rng_state(extra["rng"]["cuda"], device)
-    model.to(device).train()
-    optimizer = make_optimizer(cfg, model.parameters())
-    if ckpt is not None:
-        optimizer.load_state_dict(ckpt["optimizer"])
-    net = model
-    if world > 1:
-        ids = [device] if device.type == "cuda" else None
-        net = torch.nn.parallel.DistributedDataParallel(model, device_ids=ids)
+        (model, state), ckpt = _built(cfg), None
+    cfg = state.cfg
+    device, optimizer, net = _placed(model, cfg, ckpt, world)
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     real = real_pairs(cfg)
@@ -698,60 +765,40 @@ def train(cfg: TrainConfig | None, out, *, resume: bool = False, progress: bool 
 
         moto = load_sample("motorcycle")
 
-    def checkpoint(path: Path, with_optimizer: bool) -> None:
-        extra = {"step": step, "seconds": seconds, "train": cfg.to_dict(), "world_size": world,
-                 "history": json.dumps(history), "losses": json.dumps(losses), "skipped": skipped}
-        if lineage is not None:
-            extra["init"] = lineage
-        if with_optimizer:
-            extra["rng"] = _rng_state(device)
-        save_checkpoint(path, model, optimizer=optimizer if with_optimizer else None, extra=extra)
-
-    def validation(loss: float) -> None:
-        row = {"step": step, "seconds": round(seconds, 1), "lr": _lr_at(cfg, step - 1), "loss": loss,
-               "skipped": skipped}
-        for prefix, pairs in (("val", val), ("motorcycle", [moto] if moto is not None else [])):
-            if pairs:
-                m = validate(model, pairs, bf16=cfg.bf16)
-                row.update({f"{prefix}_{k}": m[k] for k in ("epe", "bad1", "bad2", "bad3", "d1", "seconds")})
-        history.append(row)
-        _write_history(out / HISTORY, history)
-
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=cfg.steps, initial=step, disable=not progress or rank != 0, desc="train",
+    bar = tqdm(total=cfg.steps, initial=state.step, disable=not progress or rank != 0, desc="train",
                dynamic_ncols=True)
     last = cfg.steps if stop_after is None else min(cfg.steps, stop_after)
     try:
-        while step < last:
+        while state.step < last:
             t = time.perf_counter()
-            loss, taken = train_step(net, optimizer, cfg, step, batch_at(cfg, step, rank, real), device)
-            skipped += not taken
-            step += 1
-            seconds += time.perf_counter() - t
-            losses.append(loss)                  # L1: the EPE over the valid pixels; or the likelihood loss
+            loss, taken = train_step(net, optimizer, cfg, state.step, batch_at(cfg, state.step, rank, real),
+                                     device)
+            state.skipped += not taken
+            state.step += 1
+            state.seconds += time.perf_counter() - t
+            state.losses.append(loss)            # L1: the EPE over the valid pixels; or the likelihood loss
             bar.update(1)
-            bar.set_postfix(loss=f"{np.mean(losses[-50:]):.3f}", refresh=False)
+            bar.set_postfix(loss=f"{np.mean(state.losses[-50:]):.3f}", refresh=False)
             if rank != 0:
                 continue
-            at_end = step == cfg.steps
+            step, at_end = state.step, state.step == cfg.steps
             if at_end or (cfg.val_every and step % cfg.val_every == 0):
-                validation(float(np.mean(losses)))
-                losses.clear()                       # the losses since the last validation
-                v = history[-1]
-                if _is_best(history):
-                    checkpoint(out / BEST, with_optimizer=False)
+                v = _validated(state, model, val, moto, out)
+                if _is_best(state.history):
+                    _save(out / BEST, model, optimizer, state, world, device, with_optimizer=False)
                 bar.set_postfix(loss=f"{v['loss']:.3f}", val_epe=f"{v.get('val_epe', float('nan')):.2f}",
                                 moto_bad2=f"{v.get('motorcycle_bad2', float('nan')):.1f}")
             if at_end or step == last or (cfg.checkpoint_every and step % cfg.checkpoint_every == 0):
-                checkpoint(out / CHECKPOINT, with_optimizer=True)
+                _save(out / CHECKPOINT, model, optimizer, state, world, device, with_optimizer=True)
             if at_end:
-                checkpoint(out / MODEL, with_optimizer=False)
+                _save(out / MODEL, model, optimizer, state, world, device, with_optimizer=False)
     finally:
         bar.close()
     if world > 1:
         import torch.distributed as dist
 
         dist.barrier()                               # rank 0 has written its files
-    return {"step": step, "seconds": seconds, "history": history,
-            "model": out / MODEL if step == cfg.steps else None}
+    return {"step": state.step, "seconds": state.seconds, "history": state.history,
+            "model": out / MODEL if state.step == cfg.steps else None}

@@ -101,9 +101,9 @@ def test_eval_json_agrees_with_library(capsys):
 
 
 def test_eval_truncated_ground_truth(tmp_path, capsys):
-    from tests.test_samples import _write_scene
+    from tests.helpers import write_scene
 
-    _write_scene(tmp_path / "Toy", np.random.default_rng(0))
+    write_scene(tmp_path / "Toy", np.random.default_rng(0))
     pfm = tmp_path / "Toy" / "disp0GT.pfm"
     pfm.write_bytes(pfm.read_bytes()[:-8])
     _fails(["eval", str(tmp_path / "Toy")], capsys, "truncated PFM")
@@ -130,12 +130,12 @@ def test_module_entry_point():
 
 
 def test_eval_over_a_folder(tmp_path, capsys):
-    from tests.test_samples import _write_scene
+    from tests.helpers import write_scene
 
     rng = np.random.default_rng(1)
     (tmp_path / "ds").mkdir()
     for name in ("A", "B"):
-        _write_scene(tmp_path / "ds" / name, rng, H=12, W=80)
+        write_scene(tmp_path / "ds" / name, rng, H=12, W=80)
     assert main(["eval", str(tmp_path / "ds"), "--method", "wta", "--json"]) == 0
     got = json.loads(capsys.readouterr().out)
     assert [s["source"] for s in got["scenes"]] == ["A", "B"]
@@ -150,11 +150,11 @@ def test_eval_over_a_folder(tmp_path, capsys):
 def test_eval_max_disp_and_the_refinement_flags(tmp_path, capsys):
     """--max-disp replaces every pair's own range; --subpixel FIT, --lr-threshold and
     --median-radius reach se.match."""
-    from tests.test_samples import _write_scene
+    from tests.helpers import write_scene
 
     rng = np.random.default_rng(2)
     (tmp_path / "ds").mkdir()
-    _write_scene(tmp_path / "ds" / "A", rng, H=12, W=80)
+    write_scene(tmp_path / "ds" / "A", rng, H=12, W=80)
     argv = ["eval", str(tmp_path / "ds"), "--method", "sgm", "--cost", "ad-census", "--max-disp", "24",
             "--subpixel", "equiangular", "--lr-check", "--lr-threshold", "2", "--fill",
             "--median-radius", "3", "--json"]
@@ -179,12 +179,12 @@ def test_eval_max_disp_and_the_refinement_flags(tmp_path, capsys):
 def test_eval_over_a_folder_reports_each_broken_scene_beside_the_others(tmp_path, capsys):
     """A corrupt image and a scene without any ground truth do not lose the scores of the good scenes."""
     from stereo_edu.data.io import write_pfm
-    from tests.test_samples import _write_scene
+    from tests.helpers import write_scene
 
     rng = np.random.default_rng(2)
     (tmp_path / "ds").mkdir()
     for name in ("A", "B", "C", "D"):
-        _write_scene(tmp_path / "ds" / name, rng, H=12, W=80)
+        write_scene(tmp_path / "ds" / name, rng, H=12, W=80)
     (tmp_path / "ds" / "B" / "im1.png").write_bytes(b"garbage")
     write_pfm(tmp_path / "ds" / "C" / "disp0GT.pfm", np.full((12, 80), np.inf, np.float32))
     with warnings.catch_warnings():
@@ -260,7 +260,7 @@ def test_match_writes_a_point_cloud(tmp_path, bundled_samples, capsys):
     argv.append("--force")                                    # d.pfm and cloud.ply exist now
     no_calib = [a for i, a in enumerate(argv) if a != "--calib" and argv[i - 1] != "--calib"]
     _fails(no_calib, capsys, "--ply needs --calib")
-    from tests.test_io import CALIB
+    from tests.helpers import CALIB
 
     (tmp_path / "calib.txt").write_text(CALIB.replace("width=741", "width=640"))
     argv[argv.index("--calib") + 1] = str(tmp_path / "calib.txt")
@@ -306,9 +306,9 @@ def test_match_never_writes_over_an_input_and_asks_before_replacing(tmp_path, pa
     assert f"-o {out} exists; pass --force to replace it" in capsys.readouterr().err
     assert main([*base, "-o", out, "--force"]) == 0
     scene = tmp_path / "scene"
-    from tests.test_samples import _write_scene
+    from tests.helpers import write_scene
 
-    _write_scene(scene, np.random.default_rng(0), H=12, W=40)
+    write_scene(scene, np.random.default_rng(0), H=12, W=40)
     assert main(["match", str(scene), "-o", str(scene / "im0.png"), "--force"]) == 2
     assert "is an input of this command" in capsys.readouterr().err
     calib = scene / "calib.txt"
@@ -344,3 +344,15 @@ def test_a_folder_given_as_an_image_or_output_is_named(pair, tmp_path, capsys):
     (tmp_path / "out.pfm").mkdir()
     _fails(["match", str(pair[0]), str(pair[1]), "--max-disp", "4", "-o", str(tmp_path / "out.pfm"),
             "--force"], capsys, "out.pfm is a folder; give a file name to write")
+
+
+def test_every_training_setting_is_a_flag_of_train():
+    import dataclasses
+
+    from stereo_edu.cli import build_parser
+    from stereo_edu.train import TrainConfig
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    dests = {a.dest for a in sub.choices["train"]._actions}
+    missing = [f.name for f in dataclasses.fields(TrainConfig) if f.name not in dests]
+    assert missing == [], f"TrainConfig fields without a flag of stereo-edu train: {missing}"
