@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 PYTHON ?= python3
 
-.PHONY: setup demo test lint pytest notebooks bench clean
+.PHONY: setup demo test lint pytest notebooks bench book clean
 
 setup: $(STAMP)
 
@@ -25,6 +25,11 @@ lint: $(STAMP)
 # One pytest run: unit tests, the package's doctests, and every chapter (nbval).
 test: lint
 	$(PY) -m pytest --nbval-lax --nbval-current-env tests stereo_edu book
+
+# The website: the chapters as stored (nothing is run), Jupyter Book 1, into build/book/_build/html.
+book: $(STAMP)
+	$(VENV)/bin/jupyter-book build book --path-output build/book -W --keep-going
+	@echo "open build/book/_build/html/index.html in a browser"
 
 bench: $(STAMP)
 	$(PY) bench/foundation.py

@@ -1,0 +1,13 @@
+# The order of the website: the preface, then the chapters.
+format: jb-book
+root: index
+chapters:
+  - file: 00_stereo_basics
+  - file: 01_matching_cost
+  - file: 02_cost_aggregation
+  - file: 03_disparity_computation
+  - file: 04_deep_cost_computation
+  - file: 05_learned_aggregation
+  - file: 06_training
+  - file: 07_evaluation
+  - file: 08_your_own_pair

@@ -1,0 +1,122 @@
+"""The website (``make book``): built from the chapters as stored, each page checked, two opened in Chromium.
+
+The site is built once for the module, from the stored outputs (nothing is executed), with
+warnings as errors.  The browser test needs Debian's Chromium (``apt-get install chromium``;
+``.ci/run`` installs it) and is skipped, saying so, where there is none.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+ROOT = Path(__file__).resolve().parents[1]
+BOOK = ROOT / "book"
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+def chapters() -> list[str]:
+    """The pages of the table of contents, the preface first."""
+    toc = (BOOK / "_toc.yml").read_text()
+    return [re.search(r"^root: (\S+)", toc, re.M).group(1)] + re.findall(r"^\s+- file: (\S+)", toc, re.M)
+
+
+def notebook(name: str) -> dict:
+    return json.loads((BOOK / f"{name}.ipynb").read_text())
+
+
+def outputs(nb: dict, kind: str) -> list[dict]:
+    return [o for c in nb["cells"] if c["cell_type"] == "code" for o in c.get("outputs", [])
+            if (o.get("output_type") == kind if kind == "error" else kind in o.get("data", {}))]
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory) -> Path:
+    book = Path(sys.executable).with_name("jupyter-book")
+    assert book.exists(), f"{book}: Jupyter Book is missing (pip install -e '.[dev]')"
+    out = tmp_path_factory.mktemp("site")
+    done = subprocess.run([str(book), "build", str(BOOK), "--path-output", str(out), "-W", "--keep-going"],
+                          capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    return out / "_build" / "html"
+
+
+def test_every_notebook_of_the_book_is_in_the_table_of_contents():
+    assert sorted(chapters()) == sorted(p.stem for p in BOOK.glob("*.ipynb"))
+    assert chapters()[0] == "index"                                      # the preface is the landing page
+
+
+@pytest.mark.parametrize("name", chapters())
+def test_each_page_holds_its_figures_and_no_error(site, name):
+    page = (site / f"{name}.html").read_text()
+    nb = notebook(name)
+    assert outputs(nb, "error") == [], f"{name}.ipynb has error outputs"
+    assert "Traceback" not in page and "output traceback" not in page
+    shown = re.findall(r'<img[^>]*src="(_images/[^"]+)"', page)
+    assert len(shown) >= len(outputs(nb, "image/png")), "a figure of the chapter is not on its page"
+    for src in shown:
+        assert (site / src).stat().st_size > 1000, src
+    title = next(c for c in nb["cells"] if c["cell_type"] == "markdown")["source"]
+    words = re.findall(r"[A-Za-z]+", "".join(title).splitlines()[0])[:3]
+    assert all(w in page for w in words), f"the page lacks its title {' '.join(words)!r}"
+
+
+def test_math_is_served_by_the_site_itself(site):
+    for name in chapters():
+        page = (site / f"{name}.html").read_text()
+        assert "cdn.jsdelivr.net" not in page and "mathjax" in page.lower(), name
+    assert (site / "_static" / "mathjax" / "tex-chtml.js").is_file()
+
+
+def test_solutions_are_collapsed(site):
+    for name in chapters():
+        hidden = sum("hide-cell" in c.get("metadata", {}).get("tags", []) for c in notebook(name)["cells"])
+        assert (site / f"{name}.html").read_text().count("tag_hide-cell") == hidden, name
+
+
+def test_the_table_of_contents_links_every_chapter(site):
+    index = (site / "index.html").read_text()
+    for name in chapters()[1:]:
+        assert f'href="{name}.html"' in index, name
+
+
+def chromium() -> str:
+    path = shutil.which("chromium") or shutil.which("chromium-browser")
+    if path is None:
+        pytest.skip("no Chromium on this machine: install Debian's (apt-get install chromium) to run the "
+                    "browser test of the website; .ci/run installs it")
+    return path
+
+
+def run_chromium(args: list[str], tmp_path: Path) -> subprocess.CompletedProcess:
+    profile = tmp_path / "profile"
+    return subprocess.run([chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
+                           "--virtual-time-budget=20000", *args], capture_output=True, timeout=180)
+
+
+@pytest.mark.parametrize("name", ["00_stereo_basics", "05_learned_aggregation"])
+def test_a_browser_typesets_every_equation(site, name, tmp_path):
+    page = (site / f"{name}.html").read_text()
+    dom = run_chromium(["--dump-dom", (site / f"{name}.html").as_uri()], tmp_path).stdout.decode()
+    n_math = page.count('class="math notranslate nohighlight"')
+    assert n_math > 5 and dom.count("<mjx-container") == n_math, "MathJax did not typeset every equation"
+
+
+def test_a_browser_draws_the_figures(site, tmp_path):
+    """A screenshot of chapter 00's first 3000 pixels, which hold its first figures: a page of text and
+    code has a few thousand colours, a photograph tens of thousands."""
+    shot = tmp_path / "page.png"
+    url = (site / "00_stereo_basics.html").as_uri()
+    run_chromium(["--window-size=1200,3000", f"--screenshot={shot}", url], tmp_path)
+    pixels = np.asarray(Image.open(shot).convert("RGB"))
+    assert pixels.shape[:2] == (3000, 1200)
+    assert len(np.unique(pixels.reshape(-1, 3), axis=0)) > 20000, "no figure was drawn on the page"
