@@ -262,6 +262,27 @@ def download(url: str, dest_path, *, sha256: str | None = None, resume: bool = T
         part.unlink()
     start = part.stat().st_size if part.is_file() else 0
 
+    response, start, status = _response_from(url, part, start, timeout)
+    with response:
+        length = response.headers.get("Content-Length")
+        total = start + int(length) if length is not None and status in (200, 206) else None
+        digest, done = _append(response, part, start, total, url, dest.name, progress)
+    if total is not None and done != total:
+        raise _cut_short(url, part, done, total, "the connection closed early")
+    actual = digest.hexdigest()
+    if sha256 is not None and actual != sha256.lower():
+        part.unlink()
+        raise ValueError(
+            f"{dest}: SHA-256 mismatch: expected {sha256.lower()}, got {actual} "
+            f"(downloaded from {url}; the partial file was deleted)"
+        )
+    os.replace(part, dest)
+    return dest
+
+
+def _response_from(url: str, part: Path, start: int, timeout: float):
+    """The server's answer for the bytes from ``start`` on, the offset it really starts at (0 when it
+    ignored the range or the ``.part`` was no use) and its status."""
     response = _open(url, start, timeout)
     if response is None:                                     # 416: the .part is no use
         part.unlink()
@@ -277,44 +298,36 @@ def download(url: str, dest_path, *, sha256: str | None = None, resume: bool = T
             status = getattr(response, "status", None) or 200
     elif start:                                              # 200: the whole file again
         start = 0
-    with response:
-        length = response.headers.get("Content-Length")
-        total = start + int(length) if length is not None and status in (200, 206) else None
+    return response, start, status
 
-        digest = hashlib.sha256()
-        if start:
-            with open(part, "rb") as f:
-                for block in iter(lambda: f.read(_CHUNK), b""):
-                    digest.update(block)
-        done = start
-        bar = tqdm(total=total, initial=start, unit="B", unit_scale=True, unit_divisor=1024,
-                   desc=dest.name, disable=not progress, leave=False)
-        try:
-            with open(part, "ab" if start else "wb") as f:
-                while True:
-                    try:
-                        block = response.read(_CHUNK)
-                    except (OSError, http.client.HTTPException) as e:
-                        raise _cut_short(url, part, done, total, e) from None
-                    if not block:
-                        break
-                    f.write(block)
-                    digest.update(block)
-                    done += len(block)
-                    bar.update(len(block))
-        finally:
-            bar.close()
-    if total is not None and done != total:
-        raise _cut_short(url, part, done, total, "the connection closed early")
-    actual = digest.hexdigest()
-    if sha256 is not None and actual != sha256.lower():
-        part.unlink()
-        raise ValueError(
-            f"{dest}: SHA-256 mismatch: expected {sha256.lower()}, got {actual} "
-            f"(downloaded from {url}; the partial file was deleted)"
-        )
-    os.replace(part, dest)
-    return dest
+
+def _append(response, part: Path, start: int, total: int | None, url: str, name: str, progress: bool):
+    """``response``'s bytes written after the first ``start`` of ``part``: the SHA-256 of the whole and
+    the byte count reached.  A transfer cut short raises, keeping ``part`` to resume."""
+    digest = hashlib.sha256()
+    if start:
+        with open(part, "rb") as f:
+            for block in iter(lambda: f.read(_CHUNK), b""):
+                digest.update(block)
+    done = start
+    bar = tqdm(total=total, initial=start, unit="B", unit_scale=True, unit_divisor=1024,
+               desc=name, disable=not progress, leave=False)
+    try:
+        with open(part, "ab" if start else "wb") as f:
+            while True:
+                try:
+                    block = response.read(_CHUNK)
+                except (OSError, http.client.HTTPException) as e:
+                    raise _cut_short(url, part, done, total, e) from None
+                if not block:
+                    break
+                f.write(block)
+                digest.update(block)
+                done += len(block)
+                bar.update(len(block))
+    finally:
+        bar.close()
+    return digest, done
 
 
 def _cut_short(url, part, done, total, why) -> ConnectionError:
@@ -495,6 +508,34 @@ def _ready(folder: Path, probe: str) -> bool:
     return folder.is_dir() and next(folder.glob(probe), None) is not None
 
 
+def _archive_file(archive: Archive, source, root: Path, ds, url, progress: bool) -> Path:
+    """The local file of one archive: ``source`` itself when it is a path, else the copy downloaded
+    into ``root / "downloads"`` (downloaded again when it was kept from another source)."""
+    if isinstance(source, Path):
+        if not source.is_file():
+            raise FileNotFoundError(f"{source}: no such file (given as url= for {ds.name})")
+        return source
+    dest = root / "downloads" / archive.filename
+    stamp = dest.with_name(dest.name + ".url")               # where the kept copy came from
+    came_from = stamp.read_text().strip() if stamp.is_file() else None
+    if dest.is_file() and url is not None and came_from != source:
+        dest.unlink()                          # kept from another source: fetch the one asked for
+    path = download(source, dest, sha256=archive.sha256, progress=progress)
+    stamp.write_text(source + "\n")
+    return path
+
+
+def _extract_kept(path: Path, root: Path) -> None:
+    """Unpack one archive into ``root``; a broken copy kept from an earlier download says so."""
+    try:
+        extract(path, root)
+    except ValueError as e:
+        if path.parent != root / "downloads":
+            raise
+        raise ValueError(f"{e}; this is the copy kept from an earlier download: delete {path} (or give "
+                         "another --url) and run again") from None
+
+
 def fetch(name: str, dest_dir, *, url=None, resolution: str = "Q", progress: bool = True) -> Path:
     """Download (or take local) archives of a dataset and unpack them for the loaders.
 
@@ -563,30 +604,12 @@ def fetch(name: str, dest_dir, *, url=None, resolution: str = "Q", progress: boo
         return folder
     sources = _sources(ds, archives, url)
 
-    paths = []
-    for archive, source in zip(archives, sources, strict=True):
-        if isinstance(source, Path):
-            if not source.is_file():
-                raise FileNotFoundError(f"{source}: no such file (given as url= for {ds.name})")
-            paths.append(source)
-        else:
-            dest = root / "downloads" / archive.filename
-            stamp = dest.with_name(dest.name + ".url")       # where the kept copy came from
-            came_from = stamp.read_text().strip() if stamp.is_file() else None
-            if dest.is_file() and url is not None and came_from != source:
-                dest.unlink()                  # kept from another source: fetch the one asked for
-            paths.append(download(source, dest, sha256=archive.sha256, progress=progress))
-            stamp.write_text(source + "\n")
+    paths = [_archive_file(archive, source, root, ds, url, progress)
+             for archive, source in zip(archives, sources, strict=True)]
     if any(a.kind == "7z" for a in archives):
         raise _seven_zip_error(paths, root)
     for path in paths:
-        try:
-            extract(path, root)
-        except ValueError as e:
-            if path.parent != root / "downloads":
-                raise
-            raise ValueError(f"{e}; this is the copy kept from an earlier download: delete {path} (or give "
-                             "another --url) and run again") from None
+        _extract_kept(path, root)
     folder = _result_folder(root, ds, res)
     if not _ready(folder, ds.probe):
         raise ValueError(

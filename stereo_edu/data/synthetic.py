@@ -244,13 +244,25 @@ def make_pair(seed: int, *, size=(128, 256), max_disp: int = 64, n_objects=(3, 8
         raise ValueError(f"n_objects must be (low, high) with 0 <= low <= high, got {n_objects}")
     scene_ss, photo_ss = np.random.SeedSequence(seed).spawn(2)
     rng, prng = np.random.default_rng(scene_ss), np.random.default_rng(photo_ss)
+    surfaces = _scene(rng, H, W, max_disp, background, n_objects)
+    left, zl, idl = _left_view(surfaces, H, W)
+    right = _right_view(surfaces, H, W, W + max_disp + 1)
+    nonocc = _visible(surfaces, zl, idl)
+    if photometric:
+        left, right = _photometric(left, prng), _photometric(right, prng)
+    return StereoSample(f"synthetic-{seed}", _to_uint8(left), _to_uint8(right), zl.astype(np.float32),
+                        np.ones((H, W), bool), nonocc, int(max_disp), None)
 
+
+def _scene(rng, H: int, W: int, max_disp: int, background: float, n_objects) -> list[_Surface]:
+    """The background plane and the objects in front of it, each with its texture, drawn from ``rng``."""
     Wt = W + max_disp + 1                   # texture columns: the right view sees up to x + d
     bg_hi, fg_hi = max(background * max_disp, 2.0), max_disp - 1.0
     bg_kind = str(rng.choice(["natural", "noise", "stripes", "checkers"], p=[0.6, 0.2, 0.1, 0.1]))
     surfaces = [_Surface("background",
                          _plane(rng, (Wt - 1) / 2, (H - 1) / 2, (Wt - 1) / 2, (H - 1) / 2, 1.0, bg_hi, 0.2),
                          _texture(rng, bg_kind, H, Wt), {})]
+    lo_n, hi_n = n_objects
     for _ in range(int(rng.integers(lo_n, hi_n + 1))):
         kind, params, hx, hy = _shape(rng, H, W)
         # the box the footprint can occupy, clipped to the texture domain
@@ -262,10 +274,14 @@ def make_pair(seed: int, *, size=(128, 256), max_disp: int = 64, n_objects=(3, 8
         tex_kind = str(rng.choice(["natural", "noise", "stripes", "checkers", "constant"],
                                   p=[0.4, 0.15, 0.1, 0.1, 0.25]))
         surfaces.append(_Surface(kind, plane, _texture(rng, tex_kind, H, Wt), params))
+    return surfaces
 
+
+def _left_view(surfaces, H: int, W: int):
+    """The left image (float32), its disparity and which surface each pixel shows: a z-buffer on
+    disparity, the nearest surface wins."""
     Y, X = np.mgrid[0:H, 0:W]
     Xf, Yf = X.astype(np.float64), Y.astype(np.float64)
-    # ---- left view: z-buffer on disparity
     zl = np.full((H, W), -np.inf)
     idl = np.full((H, W), -1, np.intp)
     for k, s in enumerate(surfaces):
@@ -276,7 +292,13 @@ def make_pair(seed: int, *, size=(128, 256), max_disp: int = 64, n_objects=(3, 8
     for k, s in enumerate(surfaces):
         m = idl == k
         left[m] = s.texture[Y[m], X[m]]
-    # ---- right view: right pixel (y, x_r) shows the point with x - d(x, y) = x_r
+    return left, zl, idl
+
+
+def _right_view(surfaces, H: int, W: int, Wt: int) -> np.ndarray:
+    """The right image: right pixel (y, x_r) shows the nearest point with x - d(x, y) = x_r."""
+    Y, X = np.mgrid[0:H, 0:W]
+    Xf, Yf = X.astype(np.float64), Y.astype(np.float64)
     zr = np.full((H, W), -np.inf)
     idr = np.full((H, W), -1, np.intp)
     xsrc = np.zeros((H, W))
@@ -290,7 +312,15 @@ def make_pair(seed: int, *, size=(128, 256), max_disp: int = 64, n_objects=(3, 8
     for k, s in enumerate(surfaces):
         m = idr == k
         right[m] = _sample_row(s.texture, xsrc[m], Y[m])
-    # ---- visibility of each left pixel at its continuous match x_r = x - d
+    return right
+
+
+def _visible(surfaces, zl: np.ndarray, idl: np.ndarray) -> np.ndarray:
+    """Where the left pixel is seen in the right view: its continuous match ``x - d`` is at or right of
+    column -0.5 and no nearer surface covers it there."""
+    H, W = zl.shape
+    Y, X = np.mgrid[0:H, 0:W]
+    Xf, Yf = X.astype(np.float64), Y.astype(np.float64)
     xr = Xf - zl
     nonocc = xr >= -0.5
     for k, s in enumerate(surfaces):
@@ -298,9 +328,4 @@ def make_pair(seed: int, *, size=(128, 256), max_disp: int = 64, n_objects=(3, 8
         xs = (xr + b * Yf + c) / (1 - a)
         covers = s.mask(xs, Yf) & (xs - xr > zl + 1e-9) & (idl != k)
         nonocc &= ~covers
-
-    if photometric:
-        left, right = _photometric(left, prng), _photometric(right, prng)
-    disp = zl.astype(np.float32)
-    return StereoSample(f"synthetic-{seed}", _to_uint8(left), _to_uint8(right), disp,
-                        np.ones((H, W), bool), nonocc, int(max_disp), None)
+    return nonocc
