@@ -250,28 +250,10 @@ def fuse(proposals: torch.Tensor, guidance: torch.Tensor, fusion: str = "max") -
 
     Notes
     -----
-    **The max, as written.**  The max picks the largest weighted cost, and the
-    paper then applies soft-argmin to ``-C_a`` (Eq. (6), lower is better), so on
-    a fixed cost the max would pick the worst-looking proposal; with learned
-    proposals the network can absorb the sign (a proposal can be ``-C0``).  Two
-    more things follow from multiplying by weights in (0, 1) before a max: a
-    proposal whose weight is near 0 contributes about 0, so once the guidance
-    is nearly one-hot the output is ``max(P_k, 0)`` and every negative cost --
-    the best matches, after the sign flip -- is clipped flat; and the gradient
-    reaches only the arg-max proposal and its weight, so the guidance that
-    leans to one proposal early is pushed further to it (chapter 05 shows the
-    shipped network's guidance one-hot almost everywhere).
-
-    **The sum.**  ``sum_g G_g P_g`` reads the softmax as what the paper calls
-    it, a probability over the proposals, and fuses by expectation: a
-    per-pixel convex mixture of G linear filters of the cost, i.e. an
-    image-guided, spatially varying aggregation filter -- what the classical
-    adaptive-support methods of chapter 02 hand-design.  Every proposal and
-    every weight gets a gradient, nothing is clipped, and with G identical
-    proposals the fusion returns that proposal whatever the guidance, so a
-    network whose proposals start as copies of the cost
-    (:meth:`ProposalStream.reset_identity`) starts as the network without
-    aggregation.  Both are differentiable (the max almost everywhere).
+    Both are differentiable (the max almost everywhere).  What each does in training -- the max
+    clips the best (negative) costs once the guidance is one-hot and sends the gradient to one
+    proposal; the sum is the expectation under the softmax, an image-guided mixture of linear
+    filters of the cost -- is chapter 05's section "A better-posed fusion".
 
     Examples
     --------

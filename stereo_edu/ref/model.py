@@ -136,25 +136,9 @@ class ModelConfig:
     stored config without ``cost`` / ``census_radius`` / ``fusion`` (older
     checkpoints) reads as ``"learned"`` / 3 / ``"max"``.
 
-    **The scale of a classical cost.**  Soft-argmin weighs hypothesis d by
-    ``softmax(-C)``; a cost in [0, 1], whose best and second-best values differ
-    by about 0.1, gives nearly uniform weights and a disparity near the mean
-    of ``0 .. D - 1``.  A learned C0 has whatever range its last layer learns;
-    a classical one needs a scale.  So a classical C0 is
-    ``exp(log_scale) * cost``, ``log_scale`` one learnable parameter
-    (initialised to ``log(INITIAL_COST_SCALE)``, see :data:`INITIAL_COST_SCALE`;
-    the exponential keeps the scale positive, so lower stays better, and lets
-    Adam change it by a ratio, not by a step of its size).  It is what makes
-    ``"none"``, ``"box"`` and ``"guided"`` trainable at all (soft-argmin of a
-    fixed filter of the cost with a learned inverse temperature: the baseline
-    without learned aggregation), and ``"no-proposals"`` useful (its
-    per-pixel factor ``max_g G_g`` lies in (0, 1], so it can only flatten the
-    weights).  For ``"two-stream"`` and ``"no-guidance"`` the linear
-    proposals could learn the scale themselves, but from their default
-    initialisation (weights of about 0.5) that would take thousands of Adam
-    steps; the shared scale starts every mode from a sharp soft-argmin, and
-    keeps the comparison of the modes fair.  So every aggregation stays
-    valid with every cost, and none is refused.
+    A classical C0 is ``exp(log_scale) * cost`` with ``log_scale`` learned (initialised to
+    ``log(INITIAL_COST_SCALE)``), so that every aggregation is valid with every cost; chapter 05
+    ("The aggregation alone, on a classical cost") says why soft-argmin needs it.
 
     Examples
     --------
