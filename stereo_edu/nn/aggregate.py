@@ -58,15 +58,10 @@ def box(cost: torch.Tensor, *, radius: int = 4) -> torch.Tensor:
 
     Notes
     -----
-    Twin of :func:`stereo_edu.ref.aggregate.box`:
+    Twin of :func:`stereo_edu.ref.box.box`:
     ``C'(d, y, x) = (1 / |N(y, x)|) sum_{N(y, x)} C(d, y', x')`` (Scharstein and
     Szeliski 2002).  ``avg_pool2d`` with ``count_include_pad=False`` divides
     by the in-image count, so a constant cost stays constant at the border.
-
-    References
-    ----------
-    D. Scharstein and R. Szeliski, "A taxonomy and evaluation of dense
-    two-frame stereo correspondence algorithms", IJCV 47, 2002.
 
     Examples
     --------
@@ -119,19 +114,13 @@ def guided(cost: torch.Tensor, guide: torch.Tensor, *, radius: int = 9, eps: flo
 
     Notes
     -----
-    Twin of :func:`stereo_edu.ref.aggregate.guided` (He et al. 2013; Hosni et
+    Twin of :func:`stereo_edu.ref.guided.guided` (He et al. 2013; Hosni et
     al. 2013): ``a_k = (Sigma_k + eps U)^-1 (mean_k(I p) - mu_k pbar_k)``,
     ``b_k = pbar_k - a_k . mu_k``, ``q_i = mean_i(a) . I_i + mean_i(b)``.  As
     in the reference, the guide statistics (``mu``, ``Sigma`` and its inverse,
     by the adjugate) are taken in float64 whatever the cost's dtype: on the
     Motorcycle AD volume, float32 statistics put errors of 2e-4 into a float32
     result, float64 ones 3e-6.  So the device must support float64 (MPS does not).
-
-    References
-    ----------
-    K. He, J. Sun and X. Tang, "Guided image filtering", ECCV 2010; TPAMI 35(6), 2013.
-    A. Hosni, C. Rhemann, M. Bleyer, C. Rother and M. Gelautz, "Fast cost-volume
-    filtering for visual correspondence and beyond", TPAMI 35(2), 2013.
 
     Examples
     --------

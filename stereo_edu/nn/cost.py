@@ -40,11 +40,6 @@ def ad(left: torch.Tensor, right: torch.Tensor, max_disp: int) -> torch.Tensor:
     -----
     Twin of :func:`stereo_edu.ref.cost.ad` (Scharstein and Szeliski 2002).
 
-    References
-    ----------
-    D. Scharstein and R. Szeliski, "A taxonomy and evaluation of dense
-    two-frame stereo correspondence algorithms", IJCV 47, 2002.
-
     Examples
     --------
     >>> left = torch.tensor([[[[0.0, 0.0, 1.0, 0.0]]]])    # (B=1, C=1, H=1, W=4)
@@ -99,11 +94,6 @@ def census(left: torch.Tensor, right: torch.Tensor, max_disp: int, *, radius: in
     torch has no population count, so the bits stay unpacked, one uint8 each,
     and the distance sums their XOR in uint8 (in int32 past 255 bits): 80x
     faster on a CPU than summing booleans, which torch widens to int64.
-
-    References
-    ----------
-    R. Zabih and J. Woodfill, "Non-parametric local transforms for computing
-    visual correspondence", ECCV 1994.
 
     Examples
     --------

@@ -38,12 +38,6 @@ def soft_argmin(cost: torch.Tensor, *, temperature: float = 1.0) -> torch.Tensor
     ``D(b, y, x) = sum_d d * softmax_d(-C(b, d, y, x) / T)``; ``torch.softmax``
     subtracts the largest logit, so no ``exp`` overflows.
 
-    References
-    ----------
-    A. Kendall et al., "End-to-end learning of geometry and context for deep
-    stereo regression", ICCV 2017.  L. Yu, Y. Wang, Y. Wu and Y. Jia, "Deep stereo
-    matching with explicit cost aggregation sub-architecture", AAAI 2018.
-
     Examples
     --------
     >>> cost = torch.tensor([0.0, 5.0, 0.0]).reshape(1, 3, 1, 1)   # two equal minima, d = 0 and 2

@@ -61,11 +61,6 @@ def feature_volume(feat_left: torch.Tensor, feat_right: torch.Tensor, max_disp: 
     the wrong side for our disparity sign).  One slice per ``d``, each a whole
     batch at once: the loop runs D times, not ``D * H * W``.
 
-    References
-    ----------
-    L. Yu, Y. Wang, Y. Wu and Y. Jia, "Deep stereo matching with explicit cost
-    aggregation sub-architecture", AAAI 2018, Eq. (1).
-
     Examples
     --------
     >>> left = torch.tensor([[[[1.0, 2.0, 3.0]]]])            # (B=1, C=1, H=1, W=3)
