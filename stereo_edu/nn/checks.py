@@ -31,12 +31,18 @@ def check_pair(left, right, *, channels: tuple[int, ...] = (3,)) -> None:
     """Both views are images (:func:`check_image`) of one shape, dtype and device."""
     check_image(left, "left", channels=channels)
     check_image(right, "right", channels=channels)
-    if left.shape != right.shape:
-        raise ValueError(f"left and right must have the same shape, got left {tuple(left.shape)} "
-                         f"and right {tuple(right.shape)}")
-    if left.dtype != right.dtype or left.device != right.device:
-        raise ValueError(f"left and right must share dtype and device, got {left.dtype} on {left.device} "
-                         f"and {right.dtype} on {right.device}")
+    check_alike(left, right, ("left", "right"))
+
+
+def check_alike(a: torch.Tensor, b: torch.Tensor, names: tuple[str, str]) -> None:
+    """Two tensors, named ``names`` in the message, of one shape, dtype and device."""
+    na, nb = names
+    if a.shape != b.shape:
+        raise ValueError(f"{na} and {nb} must have the same shape, got {na} {tuple(a.shape)} "
+                         f"and {nb} {tuple(b.shape)}")
+    if a.dtype != b.dtype or a.device != b.device:
+        raise ValueError(f"{na} and {nb} must share dtype and device, got {a.dtype} on {a.device} "
+                         f"and {b.dtype} on {b.device}")
 
 
 def check_cost(cost, name: str = "cost") -> None:

@@ -10,6 +10,7 @@ import torch
 import torch.nn.functional as F
 
 from ..checks import check_bool, check_max_disp
+from .checks import check_alike
 
 __all__ = ["feature_volume"]
 
@@ -22,12 +23,7 @@ def _check_features(feat_left, feat_right) -> None:
         if feat.ndim != 4 or not feat.is_floating_point():
             raise ValueError(f"{name} must be a float tensor (B, C, H, W), got shape {tuple(feat.shape)} "
                              f"and dtype {feat.dtype}")
-    if feat_left.shape != feat_right.shape:
-        raise ValueError(f"feat_left and feat_right must have the same shape, got feat_left "
-                         f"{tuple(feat_left.shape)} and feat_right {tuple(feat_right.shape)}")
-    if feat_left.dtype != feat_right.dtype or feat_left.device != feat_right.device:
-        raise ValueError(f"feat_left and feat_right must share dtype and device, got {feat_left.dtype} on "
-                         f"{feat_left.device} and {feat_right.dtype} on {feat_right.device}")
+    check_alike(feat_left, feat_right, ("feat_left", "feat_right"))
 
 
 def feature_volume(feat_left: torch.Tensor, feat_right: torch.Tensor, max_disp: int, *,
