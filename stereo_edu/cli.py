@@ -462,61 +462,8 @@ def _add_match_flags(p: argparse.ArgumentParser) -> None:
                    help="run ad-census + sgm stage by stage, not as the fused compiled pass")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="stereo-edu", description="Stereo matching, from box filters to learned aggregation.")
-    p.add_argument("--version", action="version", version=f"stereo-edu {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-
-    m = sub.add_parser("match", help="disparity map of a rectified pair")
-    m.add_argument("left", help="left (reference) image, or a sample name (stereo-edu list) alone")
-    m.add_argument("right", nargs="?", help="right image (left out for a sample)")
-    m.add_argument("--max-disp", type=int,
-                   help="disparities 0 .. D-1 are searched; required for image files (a sample: its own)")
-    _add_match_flags(m)
-    m.add_argument("-o", "--output", required=True, help="output: .pfm, .png (KITTI uint16) or .npy")
-    m.add_argument("--calib", help="MiddEval3 calib.txt of the pair, for --ply")
-    m.add_argument("--ply", help="also write a coloured point cloud (needs --calib)")
-    m.add_argument("--force", action="store_true",
-                   help="replace an existing -o / --ply file (an input is never replaced)")
-    m.set_defaults(run=cmd_match)
-
-    e = sub.add_parser("eval", help="score a method on a pair with ground truth")
-    e.add_argument("source", help="a sample name (stereo-edu list), a MiddEval3 scene folder, a folder of "
-                                  "scenes (MiddEval3/trainingQ) or a KITTI training folder; exit status 1 "
-                                  "when some pairs of a folder could not be scored")
-    e.add_argument("--max-disp", type=int,
-                   help="disparities 0 .. D-1 searched on every pair (default: each pair's own)")
-    _add_match_flags(e)
-    e.add_argument("--json", action="store_true", help="print the metrics as JSON (mean and per pair)")
-    e.add_argument("--csv", action="store_true", help="print one CSV row per pair and the mean")
-    e.set_defaults(run=cmd_eval)
-
-    c = sub.add_parser("compare", help="several methods on one pair: a scoreboard and a figure")
-    c.add_argument("sample", help="a sample name (stereo-edu list) or a scene folder")
-    c.add_argument("--methods", required=True, metavar="LIST",
-                   help="comma-separated method names, e.g. box,guided,sgm,two-stream")
-    c.add_argument("--cost", help="cost of the classical methods; default ad")
-    c.add_argument("--max-disp", type=int, help="default: the sample's own")
-    c.add_argument("--fill", action="store_true", help="fill every method's holes alike before scoring")
-    c.add_argument("--checkpoint", help="network for the two-stream rows (default: the shipped one)")
-    c.add_argument("--out", help="figure path (default: stereo-edu-compare-SAMPLE.png, never overwritten)")
-    c.set_defaults(run=cmd_compare)
-
-    d = sub.add_parser("demo", help="every method on the Motorcycle pair, with OpenCV SGBM beside")
-    d.add_argument("--sample", default="motorcycle")
-    d.add_argument("--cost", default="ad", help="cost of the classical rows; default ad")
-    d.add_argument("--checkpoint", help="a trained network for a two-stream row")
-    d.add_argument("--out", help="figure path (default: stereo-edu-demo.png, never overwritten)")
-    d.set_defaults(run=cmd_demo)
-
-    dl = sub.add_parser("download", help="fetch a dataset (Middlebury, ETH3D, KITTI) into a folder")
-    dl.add_argument("name", help="middlebury2014, middlebury2001..2006, eth3d, kitti2012, kitti2015")
-    dl.add_argument("--dest", required=True, help="folder to put it in (created if missing)")
-    dl.add_argument("--url", help="another address, a local archive or an extracted folder (KITTI: required)")
-    dl.add_argument("--resolution", default="Q", help="Q, H or F where the dataset has several; default Q")
-    dl.add_argument("--quiet", action="store_true", help="no progress bar")
-    dl.set_defaults(run=cmd_download)
-
+def _add_train_parser(sub) -> None:
+    """``stereo-edu train``: a flag for every field of :class:`stereo_edu.train.TrainConfig`."""
     t = sub.add_parser("train", help="train the network of Yu et al. (2018) on synthetic crops",
                        description="Train StereoNet; flags left out take TrainConfig's defaults "
                                    "(python -c 'import stereo_edu.train as t; help(t.TrainConfig)'). "
@@ -578,6 +525,64 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--device", help="cpu (default), cuda, cuda:1, ...")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(run=cmd_train)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="stereo-edu", description="Stereo matching, from box filters to learned aggregation.")
+    p.add_argument("--version", action="version", version=f"stereo-edu {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    m = sub.add_parser("match", help="disparity map of a rectified pair")
+    m.add_argument("left", help="left (reference) image, or a sample name (stereo-edu list) alone")
+    m.add_argument("right", nargs="?", help="right image (left out for a sample)")
+    m.add_argument("--max-disp", type=int,
+                   help="disparities 0 .. D-1 are searched; required for image files (a sample: its own)")
+    _add_match_flags(m)
+    m.add_argument("-o", "--output", required=True, help="output: .pfm, .png (KITTI uint16) or .npy")
+    m.add_argument("--calib", help="MiddEval3 calib.txt of the pair, for --ply")
+    m.add_argument("--ply", help="also write a coloured point cloud (needs --calib)")
+    m.add_argument("--force", action="store_true",
+                   help="replace an existing -o / --ply file (an input is never replaced)")
+    m.set_defaults(run=cmd_match)
+
+    e = sub.add_parser("eval", help="score a method on a pair with ground truth")
+    e.add_argument("source", help="a sample name (stereo-edu list), a MiddEval3 scene folder, a folder of "
+                                  "scenes (MiddEval3/trainingQ) or a KITTI training folder; exit status 1 "
+                                  "when some pairs of a folder could not be scored")
+    e.add_argument("--max-disp", type=int,
+                   help="disparities 0 .. D-1 searched on every pair (default: each pair's own)")
+    _add_match_flags(e)
+    e.add_argument("--json", action="store_true", help="print the metrics as JSON (mean and per pair)")
+    e.add_argument("--csv", action="store_true", help="print one CSV row per pair and the mean")
+    e.set_defaults(run=cmd_eval)
+
+    c = sub.add_parser("compare", help="several methods on one pair: a scoreboard and a figure")
+    c.add_argument("sample", help="a sample name (stereo-edu list) or a scene folder")
+    c.add_argument("--methods", required=True, metavar="LIST",
+                   help="comma-separated method names, e.g. box,guided,sgm,two-stream")
+    c.add_argument("--cost", help="cost of the classical methods; default ad")
+    c.add_argument("--max-disp", type=int, help="default: the sample's own")
+    c.add_argument("--fill", action="store_true", help="fill every method's holes alike before scoring")
+    c.add_argument("--checkpoint", help="network for the two-stream rows (default: the shipped one)")
+    c.add_argument("--out", help="figure path (default: stereo-edu-compare-SAMPLE.png, never overwritten)")
+    c.set_defaults(run=cmd_compare)
+
+    d = sub.add_parser("demo", help="every method on the Motorcycle pair, with OpenCV SGBM beside")
+    d.add_argument("--sample", default="motorcycle")
+    d.add_argument("--cost", default="ad", help="cost of the classical rows; default ad")
+    d.add_argument("--checkpoint", help="a trained network for a two-stream row")
+    d.add_argument("--out", help="figure path (default: stereo-edu-demo.png, never overwritten)")
+    d.set_defaults(run=cmd_demo)
+
+    dl = sub.add_parser("download", help="fetch a dataset (Middlebury, ETH3D, KITTI) into a folder")
+    dl.add_argument("name", help="middlebury2014, middlebury2001..2006, eth3d, kitti2012, kitti2015")
+    dl.add_argument("--dest", required=True, help="folder to put it in (created if missing)")
+    dl.add_argument("--url", help="another address, a local archive or an extracted folder (KITTI: required)")
+    dl.add_argument("--resolution", default="Q", help="Q, H or F where the dataset has several; default Q")
+    dl.add_argument("--quiet", action="store_true", help="no progress bar")
+    dl.set_defaults(run=cmd_download)
+
+    _add_train_parser(sub)
 
     rc = sub.add_parser("rectify", help="rectify a pair of your own, calibrated or not",
                         description="Rectify LEFT and RIGHT into DIR/left.png and DIR/right.png: with "

@@ -179,6 +179,15 @@ def aggregate(cost, left, right=None, *, method: str = "box", **params) -> np.nd
     return fn(cost, left, right, **params)
 
 
+def _aggregate_made(volume: np.ndarray, left: np.ndarray, right: np.ndarray, method: str,
+                    params: dict) -> np.ndarray:
+    """:func:`aggregate` of a volume :func:`match` has just made from its checked pair: the volume is
+    finite and of the pair's size by construction, so it is not scanned again here."""
+    fn = registry.get_aggregation(method)
+    registry.check_params(fn, "method", method, params, skip=3)
+    return fn(volume, left, right, **params)
+
+
 def match(left, right, max_disp: int, *, method: str = "box", cost: str | None = None,
           subpixel: bool | str = False, lr_check: bool = False, lr_threshold: float = 1.0, speckles: int = 0,
           fill: bool = False, median_radius: int = 9, cost_params: dict | None = None, fuse: bool = True,
@@ -279,7 +288,7 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
                                           lr_threshold=lr_threshold, **(cost_params or {}), **params)
     else:
         volume = cost_volume(left, right, max_disp, cost=cost or "ad", **(cost_params or {}))
-        volume = aggregate(volume, left, right, method=method, **params)
+        volume = _aggregate_made(volume, left, right, method, params)
         disp = select(volume, subpixel=fit or False, lr_check=lr_check, lr_threshold=lr_threshold)
     return refine(disp, left, speckles=speckles, fill=fill, median_radius=median_radius)
 
