@@ -219,9 +219,8 @@ def bilateral(cost: np.ndarray, left: np.ndarray, right: np.ndarray | None = Non
     Motorcycle pair with AD (winner-take-all bad-2: 20.6 %, against 25.7 %
     with their values; ``gamma_s`` above 30 barely matters there).
 
-    ``impl="tiled"`` gives the same sums in another order, 4-5x faster than
-    ``"plain"`` on the Motorcycle volume (D = 64, radius 8); the comment above
-    its code in this module explains the layout.
+    ``impl="tiled"`` gives the same sums in another order, faster than ``"plain"``
+    (``bench/classical.py``); the comment above its code in this module explains the layout.
 
     References
     ----------

@@ -492,7 +492,7 @@ def ad_census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int
     impl : {"auto", "compiled", "numpy"}
         ``"numpy"``: the two volumes, then whole-volume NumPy steps; ``"compiled"``: both
         terms in one pass over the volume and the sum in another (the same result to the
-        bit, about 2.5x faster on Motorcycle); ``"auto"``: compiled where Numba is installed.
+        bit, faster); ``"auto"``: compiled where Numba is installed.
 
     Returns
     -------

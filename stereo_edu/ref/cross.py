@@ -212,9 +212,8 @@ def cross(cost: np.ndarray, left: np.ndarray, right: np.ndarray | None = None, *
     impl : {"auto", "compiled", "numpy"}
         ``"numpy"``: the teaching version below, chunks of disparities at once;
         ``"compiled"``: one disparity plane at a time, row by row, with the same
-        arithmetic in the same order (equal to the bit; 2.5-3x faster on the
-        Motorcycle AD volume, where :func:`cross_arms`, which both run, then takes
-        a third of the time); ``"auto"``: compiled where Numba is installed.
+        arithmetic in the same order (equal to the bit, faster: ``bench/classical.py``);
+        ``"auto"``: compiled where Numba is installed.
 
     Returns
     -------

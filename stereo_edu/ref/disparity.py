@@ -45,7 +45,7 @@ def wta(cost: np.ndarray, *, impl: str = "auto") -> np.ndarray:
     impl : {"auto", "compiled", "numpy"}
         ``"numpy"``: ``cost.argmin(axis=0)``, which walks the volume with a stride of
         ``H * W``; ``"compiled"``: a Numba loop that reads it row by row, in one pass on all
-        threads (the same result, about 5x faster on Motorcycle); ``"auto"``: compiled
+        threads (the same result, faster); ``"auto"``: compiled
         where Numba is installed.
 
     Returns

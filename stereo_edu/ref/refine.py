@@ -31,7 +31,7 @@ def remove_speckles(disp: np.ndarray, *, max_size: int = 100, max_diff: float = 
         4-neighbours whose disparities differ by at most this (px) are in one patch.
     impl : {"auto", "compiled", "numpy"}
         ``"numpy"``: SciPy's sparse connected components; ``"compiled"``: a flood fill
-        (the same patches, 7-10x faster here); ``"auto"``: compiled where Numba is installed.
+        (the same patches, faster); ``"auto"``: compiled where Numba is installed.
 
     Returns
     -------
