@@ -7,13 +7,15 @@ the library.  NumPy only: :mod:`stereo_edu.ref` depends on it.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import numbers
 
 import numpy as np
 
 __all__ = ["describe", "as_image", "check_pair", "check_max_disp", "check_volume", "check_disp", "check_mask",
            "check_radius", "check_cost_images", "check_number", "check_int", "check_positive_int",
-           "check_bool", "check_choice", "work_dtype"]
+           "check_bool", "check_choice", "work_dtype", "made_here", "finite"]
 
 
 def describe(x) -> str:
@@ -78,13 +80,34 @@ def check_max_disp(max_disp, width: int) -> int:
     return int(max_disp)
 
 
+#: True inside :func:`made_here`: the volumes are the library's own, made from checked inputs.
+_MADE_HERE = contextvars.ContextVar("stereo_edu_volumes_made_here", default=False)
+
+
+@contextlib.contextmanager
+def made_here():
+    """Inside this block :func:`check_volume` checks shape and dtype but does not scan the volume for
+    NaN: for a pipeline that makes its volumes itself from checked images (``se.match``), so that a
+    cost volume is not read once more by each stage it passes through."""
+    token = _MADE_HERE.set(True)
+    try:
+        yield
+    finally:
+        _MADE_HERE.reset(token)
+
+
+def finite(x: np.ndarray) -> bool:
+    """No NaN or infinity in ``x``: one pass over it."""
+    return bool(np.isfinite(x).all())
+
+
 def check_volume(cost, name: str = "cost") -> np.ndarray:
-    """A cost volume is a finite float ``(D, H, W)`` array."""
+    """A cost volume is a finite float ``(D, H, W)`` array (finite taken on trust in :func:`made_here`)."""
     if not isinstance(cost, np.ndarray) or cost.ndim != 3:
         raise ValueError(f"{name} must be a (D, H, W) array, got {describe(cost)}")
     if not np.issubdtype(cost.dtype, np.floating):
         raise ValueError(f"{name} must be a float array, got dtype {cost.dtype}")
-    if not np.isfinite(cost).all():
+    if not _MADE_HERE.get() and not finite(cost):
         raise ValueError(f"{name} holds NaN or infinite values")
     return cost
 

@@ -15,7 +15,7 @@ import inspect
 import numpy as np
 
 from . import memory, registry
-from .checks import check_cost_images, check_int, check_max_disp, check_number, check_pair
+from .checks import check_cost_images, check_int, check_max_disp, check_number, check_pair, made_here
 from .ref import aggregate as ref_aggregate
 from .ref import cost as ref_cost
 from .ref import disparity as ref_disparity
@@ -181,8 +181,8 @@ def aggregate(cost, left, right=None, *, method: str = "box", **params) -> np.nd
 
 def _aggregate_made(volume: np.ndarray, left: np.ndarray, right: np.ndarray, method: str,
                     params: dict) -> np.ndarray:
-    """:func:`aggregate` of a volume :func:`match` has just made from its checked pair: the volume is
-    finite and of the pair's size by construction, so it is not scanned again here."""
+    """:func:`aggregate` of a volume :func:`match` has just made from its checked pair, of the pair's
+    size by construction."""
     fn = registry.get_aggregation(method)
     registry.check_params(fn, "method", method, params, skip=3)
     return fn(volume, left, right, **params)
@@ -287,9 +287,10 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
         disp = fused.ad_census_sgm_select(*raw, max_disp, subpixel=fit, lr_check=lr_check,
                                           lr_threshold=lr_threshold, **(cost_params or {}), **params)
     else:
-        volume = cost_volume(left, right, max_disp, cost=cost or "ad", **(cost_params or {}))
-        volume = _aggregate_made(volume, left, right, method, params)
-        disp = select(volume, subpixel=fit or False, lr_check=lr_check, lr_threshold=lr_threshold)
+        with made_here():                   # the volumes below are made here, from the checked pair
+            volume = cost_volume(left, right, max_disp, cost=cost or "ad", **(cost_params or {}))
+            volume = _aggregate_made(volume, left, right, method, params)
+            disp = select(volume, subpixel=fit or False, lr_check=lr_check, lr_threshold=lr_threshold)
     return refine(disp, left, speckles=speckles, fill=fill, median_radius=median_radius)
 
 

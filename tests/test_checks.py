@@ -46,3 +46,36 @@ def test_max_disp_range(max_disp, match):
 
 def test_max_disp_accepts_numpy_ints():
     assert check_max_disp(np.int64(10), 10) == 10
+
+
+def test_made_here_takes_the_finiteness_of_volumes_on_trust():
+    import stereo_edu.checks as checks
+
+    bad = np.full((2, 3, 4), np.nan, np.float32)
+    with pytest.raises(ValueError, match="cost holds NaN"):
+        checks.check_volume(bad)
+    with checks.made_here():
+        assert checks.check_volume(bad) is bad
+        with pytest.raises(ValueError, match=r"cost must be a \(D, H, W\) array"):
+            checks.check_volume(bad[0])                        # shape and dtype are still checked
+    with pytest.raises(ValueError, match="cost holds NaN"):
+        checks.check_volume(bad)                               # and the trust ends with the block
+
+
+@pytest.mark.parametrize("method", ["box", "guided", "sgm"])
+def test_match_reads_its_volumes_for_nan_never_and_aggregate_once(monkeypatch, method):
+    import stereo_edu as se
+    import stereo_edu.checks as checks
+
+    scans = []
+    real = checks.finite
+    monkeypatch.setattr(checks, "finite", lambda x: scans.append(x.ndim) or real(x))
+    rng = np.random.default_rng(0)
+    right = rng.integers(0, 256, (12, 20, 3), dtype=np.uint8)
+    left = np.roll(right, 2, axis=1)
+    se.match(left, right, 4, method=method, **({} if method == "sgm" else {"radius": 2}))
+    assert scans.count(3) == 0
+    volume = se.cost_volume(left, right, 4)
+    scans.clear()
+    se.aggregate(volume, left, method=method)
+    assert scans.count(3) >= 1                                 # a volume from outside is checked
