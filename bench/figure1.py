@@ -50,7 +50,10 @@ RECIPE = dict(features=8, proposals=4, max_disp=64, crop=(64, 160), batch=2, bac
               lr=1e-3, schedule="cosine")
 #: The columns of the table: the key of a row, its heading.
 COLUMNS = (("val_epe", "synthetic EPE px"), ("val_bad2", "synthetic >2 px %"),
-           ("motorcycle_bad2", "Motorcycle >2 px %"))
+           ("motorcycle_bad2", "Motorcycle (scikit-image) >2 px %"))
+#: Headings of the pairs that data/samples/ bundles (the files of ../shared/stereo-samples).
+SAMPLE_NAMES = {"Motorcycle": "MiddEval3 Motorcycle Q", "kitti2012/000000_10": "KITTI 2012 000000",
+                "kitti2015/000046_10": "KITTI 2015 000046", "middlebury2001/tsukuba": "Tsukuba"}
 
 
 def folder_name(variant: str) -> str:
@@ -89,8 +92,8 @@ def table(rows: list[dict]) -> str:
     names = [n for n in dict.fromkeys(s for r in rows for s in r.get("samples", {}))]
     metrics = {n: next(iter(r["samples"][n])) for r in rows for n in r.get("samples", {})}
     head = (["variant", "arch.", "seeds"] + [h for _, h in COLUMNS]
-            + [f"sample {n} {metrics[n].replace('bad', '>')} {'%' if metrics[n] != 'epe' else 'px'}"
-               for n in names])
+            + [f"{SAMPLE_NAMES.get(n, 'sample ' + n)} {metrics[n].replace('bad', '>').replace('d1', 'D1')} "
+               f"{'%' if metrics[n] != 'epe' else 'px'}" for n in names])
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for variant in VARIANTS:
         mine = [r for r in rows if r["variant"] == variant]

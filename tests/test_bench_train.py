@@ -68,7 +68,7 @@ def test_figure1_table_gives_mean_and_spread_over_seeds(figure1):
     rows = [_row(figure1, "box", 0, 2.0), _row(figure1, "box", 1, 4.0), _row(figure1, "none", 0, 5.0)]
     lines = figure1.table(rows).splitlines()
     assert lines[0].startswith("| variant | arch. | seeds | synthetic EPE px")
-    assert "kitti2015/x >1" not in lines[0] and "kitti2015/x d1 %" in lines[0]
+    assert "kitti2015/x >1" not in lines[0] and "sample kitti2015/x D1 %" in lines[0]
     none, box = lines[2], lines[3]                                      # in the order of VARIANTS
     assert none.startswith("| none | A | 0 | 5.00 |")
     assert box.startswith("| box | A | 0, 1 | 3.00 (2.00-4.00) | 30.00 (20.00-40.00) | 20.50 (20.00-21.00) |")
