@@ -84,10 +84,9 @@ _kept = threading.local()
 def _scratch(shape) -> np.ndarray:
     """A float32 array of ``shape``: the calling thread's from its last call when the shape repeats.
 
-    Fresh memory costs a page fault per page at its first write; on this machine the 90 MiB
-    of Motorcycle's sums took 20-45 ms of faults, a quarter of the pass, when allocated anew
-    at every call.  OpenCV's SGBM keeps its buffer between calls alike.  Scratch over
-    :data:`KEEP_BYTES` is not kept.
+    Fresh memory costs a page fault per page at its first write, a large part of the pass when
+    the sums are allocated anew at every call.  OpenCV's SGBM keeps its buffer between calls
+    alike.  Scratch over :data:`KEEP_BYTES` is not kept.
     """
     store = getattr(_kept, "store", None)
     if store is None or store.shape != tuple(shape):

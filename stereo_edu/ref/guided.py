@@ -52,8 +52,8 @@ def _guide_stats(img: np.ndarray, radius: int, eps: float, scaled: bool = False)
     The inverse is divided by ``|w|`` if ``scaled``.  The sums are taken in
     float64: in float32, ``mean(I I^T) - mu mu^T`` loses about 1e-8 to
     cancellation, which the inverse scales by up to ``1 / eps``.  The planes
-    live in one block: two live 3 MB temporaries cost 2 ms here (glibc maps
-    and unmaps them each time), ten times the arithmetic.
+    live in one block: temporaries of that size are mapped and unmapped by
+    glibc each time, which costs more than the arithmetic on them.
     """
     (C, H, W), pairs = img.shape, _pairs(img.shape[0])
     P, inv_n = len(pairs), 1 / window_count((H, W), radius)

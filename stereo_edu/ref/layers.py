@@ -79,7 +79,7 @@ def _taps(offset, stride, count, first: int = 0) -> tuple[slice, ...]:
 
 
 #: Bytes of input that a convolution gathers per chunk of output planes: small enough for the cache,
-#: it makes a 32-channel 3x3x3 conv3d on (32, 32, 64, 128) 2.5x faster than whole-volume passes.
+#: it makes a conv3d faster than whole-volume passes do (``bench/deep.py`` times the result).
 CHUNK_BYTES = 1 << 20
 
 

@@ -22,7 +22,7 @@ import numpy as np
 #: latter with ``error_model="numpy"``: IEEE division, without Python's test for a zero
 #: divisor; a support holds at least its pixel).  The two ends of a segment are gathered
 #: at indices cast to ``np.uintp``: unsigned, so the compiler need not wrap a negative index
-#: around at every access (1.6x faster gathers).
+#: around at every access (faster gathers).
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 
 

@@ -49,7 +49,7 @@ def _box_row(col, r, run, out):
     running sums from ``r`` on, padded with 0 before and their totals after.
 
     A running sum waits on its last addition, so two are taken side by side (``K = C + 1`` is
-    2 or 4), each in a register: 1.5x faster than one at a time, 2.4x than ``run[x + 1] =
+    2 or 4), each in a register: faster than one at a time, and than ``run[x + 1] =
     run[x] + c[x]``, which also waits to reload what it has just stored.
     """
     K, W = col.shape
