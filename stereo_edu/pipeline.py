@@ -173,16 +173,14 @@ def aggregate(cost, left, right=None, *, method: str = "box", **params) -> np.nd
     >>> [float(aggregate(cost, image, method=m).max()) for m in ("box", "guided", "sgm")]
     [0.25, 0.25, 0.25]
     """
-    fn = registry.get_aggregation(method)
-    registry.check_params(fn, "method", method, params, skip=3)
     cost, left, right = check_cost_images(cost, left, right)
-    return fn(cost, left, right, **params)
+    return _aggregate_made(cost, left, right, method, params)
 
 
 def _aggregate_made(volume: np.ndarray, left: np.ndarray, right: np.ndarray, method: str,
                     params: dict) -> np.ndarray:
-    """:func:`aggregate` of a volume :func:`match` has just made from its checked pair, of the pair's
-    size by construction."""
+    """:func:`aggregate` of a checked volume and pair (or one :func:`match` has just made from its
+    checked pair, of the pair's size by construction)."""
     fn = registry.get_aggregation(method)
     registry.check_params(fn, "method", method, params, skip=3)
     return fn(volume, left, right, **params)
