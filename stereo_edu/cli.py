@@ -303,9 +303,10 @@ def cmd_demo(args) -> int:
     print(f"best classical = cost {best['cost']}, method {best['method']}, {options}; "
           "best learned = census+two-stream, then lr_check, speckles=100 and fill; "
           "opencv-sgbm: StereoSGBM 3-way, block 5, with and without the same hole filling")
-    from .viz import plot_panel
+    from .viz import plot_comparison
 
-    fig = plot_panel(s.left, s.disp_gt, estimates, s.max_disp, nonocc=s.nonocc)
+    fig = plot_comparison(s.left, s.disp_gt, estimates, s.max_disp, nonocc=s.nonocc, valid=s.valid,
+                          zoom="auto")
     fig.savefig(out, dpi=80)
     print(f"figure: {out}")
     return 0

@@ -13,10 +13,10 @@ import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
 
-from .checks import as_image, check_disp
+from .checks import as_image, check_disp, check_number
 
-__all__ = ["colorize_disp", "error_image", "plot_panel", "plot_comparison", "check_figure_path",
-           "plot_pipeline", "ERROR_BINS", "PIPELINE"]
+__all__ = ["colorize_disp", "error_image", "error_threshold", "edge_window", "plot_comparison",
+           "check_figure_path", "plot_pipeline", "ERROR_BINS", "PIPELINE"]
 
 #: KITTI devkit's error colours: ``(low, high, (R, G, B))`` for the normalised
 #: error ``min(|e| / 3, 20 |e| / d_gt)``, so 1 is the D1 threshold.
@@ -54,7 +54,7 @@ def colorize_disp(disp, max_disp: float, *, cmap: str = "turbo") -> np.ndarray:
     return rgb
 
 
-def error_image(disp, disp_gt, *, nonocc=None) -> np.ndarray:
+def error_image(disp, disp_gt, *, nonocc=None, threshold: float | None = None) -> np.ndarray:
     """KITTI devkit-style error map.
 
     Parameters
@@ -63,20 +63,25 @@ def error_image(disp, disp_gt, *, nonocc=None) -> np.ndarray:
         Estimate and ground truth, NaN where missing.
     nonocc : (H, W) bool ndarray, optional
         Pixels outside it (occluded) are drawn at half brightness.
+    threshold : float, optional
+        Normalise by this many pixels instead (``|e| / threshold``), so that the bins from 1
+        up (yellow to red) are the pixels a bad-``threshold`` metric counts; None: KITTI's D1.
 
     Returns
     -------
     rgb : (H, W, 3) uint8 ndarray
-        Blue (small) to red (large) by ``min(|e| / 3, 20 |e| / d_gt)`` in the
-        bins of :data:`ERROR_BINS`; a missing estimate is drawn as the largest
-        error; black where there is no ground truth.
+        Blue (small) to red (large) by ``min(|e| / 3, 20 |e| / d_gt)`` (or ``|e| / threshold``)
+        in the bins of :data:`ERROR_BINS`; a missing estimate is drawn as the largest error;
+        black where there is no ground truth.
     """
     disp = check_disp(disp)
     disp_gt = check_disp(disp_gt, "disp_gt", shape=disp.shape)
+    if threshold is not None:
+        check_number("threshold", threshold, 0)
     known = np.isfinite(disp_gt)
     err = np.abs(disp.astype(np.float64) - disp_gt)
     with np.errstate(divide="ignore", invalid="ignore"):
-        norm = np.minimum(err / 3.0, 20.0 * err / np.abs(disp_gt))
+        norm = err / threshold if threshold else np.minimum(err / 3.0, 20.0 * err / np.abs(disp_gt))
     norm = np.where(np.isfinite(norm), norm, np.inf)            # missing estimate: worst bin
     rgb = np.zeros(disp.shape + (3,), np.uint8)
     for low, high, colour in ERROR_BINS:
@@ -93,49 +98,6 @@ def _show(ax, image, title: str) -> None:
     ax.set_axis_off()
 
 
-def plot_panel(left, disp_gt, estimates, max_disp: float, *, nonocc=None,
-               metric: str = "bad2", ncols: int = 4) -> Figure:
-    """Left image, ground truth, then an estimate and its error map per method.
-
-    Parameters
-    ----------
-    left : (H, W, 3) ndarray
-    disp_gt : (H, W) float ndarray
-        NaN where unknown.
-    estimates : (H, W) ndarray or dict of str to (H, W) ndarray
-        One map, or maps by method name.
-    max_disp : float
-        Top of the fixed colour range.
-    nonocc : (H, W) bool ndarray, optional
-        Occluded pixels are dimmed in the error maps.
-    metric : str
-        A key of :func:`stereo_edu.evaluate` printed in each title.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-    """
-    from .metrics import evaluate
-
-    left = as_image(left, "left")
-    if not isinstance(estimates, dict):
-        estimates = {"estimate": estimates}
-    panels = [(left.squeeze(), "left"), (colorize_disp(disp_gt, max_disp), "ground truth")]
-    for name, disp in estimates.items():
-        score = evaluate(disp, disp_gt)[metric]
-        panels.append((colorize_disp(disp, max_disp), f"{name}: {metric} {score:.1f} %"))
-        panels.append((error_image(disp, disp_gt, nonocc=nonocc), f"{name}: error"))
-    nrows = -(-len(panels) // ncols)
-    H, W = disp_gt.shape
-    fig = Figure(figsize=(3.2 * ncols, 3.2 * nrows * H / W + 0.4 * nrows), layout="constrained")
-    axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
-    for ax, (image, title) in zip(axes, panels, strict=False):
-        _show(ax, image, title)
-    for ax in axes[len(panels):]:
-        ax.set_axis_off()
-    return fig
-
-
 def check_figure_path(out, flag: str, who: str, suffixes=(".png", ".pdf", ".svg")) -> Path:
     """``out`` as a Path a figure may be written to: one of ``suffixes`` (matplotlib picks the format
     by it), an existing folder, and no file there yet (``who`` -- "the demo", "compare" -- never
@@ -150,8 +112,20 @@ def check_figure_path(out, flag: str, who: str, suffixes=(".png", ".pdf", ".svg"
     return out
 
 
-def _error_colorbar(fig: Figure, ax) -> None:
-    """A colour bar of :data:`ERROR_BINS` beside ``ax``: the normalised error, 1 = a D1 error."""
+def error_threshold(metric: str) -> float | None:
+    """The pixels of a ``bad<t>`` metric's threshold (``"bad2"``: 2.0), None for KITTI's ``d1`` and
+    for the metrics that count no threshold (``epe``, ``rmse``, ``density``): the error maps then
+    use KITTI's D1 scale."""
+    if metric.startswith("bad"):
+        try:
+            return float(metric[3:])
+        except ValueError:
+            pass
+    return None
+
+
+def _error_colorbar(fig: Figure, ax, threshold: float | None) -> None:
+    """A colour bar of :data:`ERROR_BINS` beside ``ax``: the normalised error, 1 = a bad pixel."""
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import BoundaryNorm, ListedColormap
 
@@ -159,57 +133,159 @@ def _error_colorbar(fig: Figure, ax) -> None:
     cmap = ListedColormap([np.array(c) / 255 for _, _, c in ERROR_BINS])
     bar = fig.colorbar(ScalarMappable(BoundaryNorm(edges, cmap.N), cmap), ax=ax, fraction=0.046, pad=0.02,
                        ticks=[0, 0.25, 1, 4, 16], spacing="uniform")
-    bar.ax.set_yticklabels(["0", "1/4", "1", "4", ">16"])
-    bar.set_label("error / D1 threshold", fontsize=8)
+    if threshold is None:
+        bar.ax.set_yticklabels(["0", "1/4", "1", "4", ">16"])
+        bar.set_label("error / D1 threshold", fontsize=8)
+    else:
+        labels = [f"{threshold * t:g} px" for t in (0, 0.25, 1, 4)] + [f">{threshold * 16:g} px"]
+        bar.ax.set_yticklabels(labels)
+        bar.set_label(f"|error| (bad > {threshold:g} px)", fontsize=8)
 
 
-def plot_comparison(left, disp_gt, estimates: dict, max_disp: float, *, nonocc=None, valid=None,
-                    metric: str = "bad2") -> Figure:
-    """One row a method: its disparity and its error map, each with a colour bar; the first row
-    holds the left image and the ground truth.
+def _maps(estimates) -> dict:
+    return estimates if isinstance(estimates, dict) else {"estimate": estimates}
+
+
+def edge_window(disp_gt, estimates, *, size: tuple[int, int] | None = None, threshold: float = 2.0):
+    """The window at a depth edge where the estimates differ most, for a zoomed inset.
+
+    Scores each window of ``size`` (default a quarter of the image each way) by the pixels near a
+    depth edge of the ground truth (a jump of more than ``threshold`` px, widened by 3 px) where
+    some estimates are within ``threshold`` of the truth and others are not (with a single
+    estimate: where it is off by more).  Where no such pixel is (a sparse ground truth such as
+    KITTI's has few edges with both sides known), the pixels where the estimates differ anywhere
+    count, and failing those, the pixels with a ground truth.
+
+    Returns
+    -------
+    (y0, y1, x0, x1) : tuple of int
+        Rows ``y0:y1`` and columns ``x0:x1``.
+
+    Examples
+    --------
+    >>> gt = np.full((40, 40), 10.0)
+    >>> gt[:, 20:] = 30.0
+    >>> est = gt.copy()
+    >>> est[:, 17:20] = 30.0              # the foreground fattened by 3 px
+    >>> y0, y1, x0, x1 = edge_window(gt, {"a": gt, "b": est}, size=(10, 10))
+    >>> x0 <= 17 and x1 >= 20
+    True
+    """
+    from scipy import ndimage
+
+    gt = check_disp(disp_gt, "disp_gt").astype(np.float64)
+    maps = [check_disp(d, f"estimates[{k!r}]", shape=gt.shape) for k, d in _maps(estimates).items()]
+    if not maps:
+        raise ValueError("estimates: expected at least one disparity map, got none")
+    H, W = gt.shape
+    h, w = size if size is not None else (max(H // 4, 1), max(W // 4, 1))
+    ints = isinstance(h, int | np.integer) and isinstance(w, int | np.integer)
+    if not (ints and 1 <= h <= H and 1 <= w <= W):
+        raise ValueError(f"size must be two ints within the image's {H}x{W}, got {size!r}")
+    known = np.isfinite(gt)
+    with np.errstate(invalid="ignore"):
+        bad = np.stack([~(np.abs(d - gt) <= threshold) for d in maps])
+    differ = bad[0] if len(maps) == 1 else bad.any(0) & ~bad.all(0)
+    g = np.where(known, gt, 0.0)
+    edge = np.zeros_like(known)
+    edge[:, 1:] |= (np.abs(np.diff(g, axis=1)) > threshold) & known[:, 1:] & known[:, :-1]
+    edge[1:, :] |= (np.abs(np.diff(g, axis=0)) > threshold) & known[1:, :] & known[:-1, :]
+    edge = ndimage.binary_dilation(edge, iterations=3)
+    for counted in (differ & edge & known, differ & known, known):
+        if counted.any():
+            break
+    score = ndimage.uniform_filter(counted.astype(np.float64), (h, w), mode="constant")
+    cy, cx = np.unravel_index(np.argmax(score), score.shape)
+    y0, x0 = int(np.clip(cy - h // 2, 0, H - h)), int(np.clip(cx - w // 2, 0, W - w))
+    return y0, y0 + h, x0, x0 + w
+
+
+def plot_comparison(left, disp_gt, estimates, max_disp: float, *, nonocc=None, valid=None,
+                    metric: str = "bad2", zoom=None, panel_width: float = 5.5) -> Figure:
+    """One row a method: its disparity and its error map, each with a colour bar (and, with
+    ``zoom``, a close-up of the disparity); the first row holds the left image and the ground truth.
 
     Parameters
     ----------
     left : (H, W) or (H, W, 3) ndarray
     disp_gt : (H, W) float ndarray
         NaN where unknown.
-    estimates : dict of str to (H, W) ndarray
-        Maps by method name, drawn in that order.
+    estimates : (H, W) ndarray or dict of str to (H, W) ndarray
+        One map, or maps by method name, drawn in that order.
     max_disp : float
         Top of the disparity colour range (one range for every panel, so colours compare).
     nonocc, valid : (H, W) bool ndarray, optional
         Occluded pixels are dimmed in the error maps; ``valid`` limits the scored pixels.
     metric : str
-        A key of :func:`stereo_edu.evaluate` printed in each title.
+        A key of :func:`stereo_edu.evaluate` printed in each title; the error maps are drawn on
+        its threshold (:func:`error_threshold`: bad-2 pixels yellow to red for ``"bad2"``).
+    zoom : (y0, y1, x0, x1) or "auto", optional
+        A third column: that window of each map, enlarged, and its frame drawn on the full maps;
+        ``"auto"``: :func:`edge_window`, the depth edge where the estimates differ most.
+    panel_width : float
+        Inches of each full map (at the notebook's 100 dpi, 550 pixels for the default).
 
     Returns
     -------
     matplotlib.figure.Figure
     """
+    from matplotlib.patches import Rectangle
+
     from .metrics import evaluate
 
     left = as_image(left, "left")
+    disp_gt = check_disp(disp_gt, "disp_gt")
+    estimates = _maps(estimates)
+    check_number("max_disp", max_disp, 0)
+    threshold = error_threshold(metric)
     H, W = disp_gt.shape
-    rows = 1 + len(estimates)
-    panel_w = 6.0
-    fig = Figure(figsize=(2 * panel_w + 1.6, rows * (panel_w * H / W + 0.45)), layout="constrained")
-    axes = fig.subplots(rows, 2, squeeze=False)
+    if isinstance(zoom, str) and zoom == "auto":
+        zoom = edge_window(disp_gt, estimates, threshold=threshold or 3.0)
+    if zoom is not None:
+        y0, y1, x0, x1 = (int(v) for v in zoom)
+        if not (0 <= y0 < y1 <= H and 0 <= x0 < x1 <= W):
+            raise ValueError(f"zoom must be (y0, y1, x0, x1) within the image's {H}x{W}, got {zoom!r}")
+    rows, cols = 1 + len(estimates), 2 if zoom is None else 3
+    zoom_width = panel_width * 0.6
+    width = 2 * panel_width + 1.6 + (zoom_width + 0.2 if zoom is not None else 0)
+    fig = Figure(figsize=(width, rows * (panel_width * H / W + 0.45)), layout="constrained")
+    ratios = [panel_width, panel_width] + ([zoom_width] if zoom is not None else [])
+    axes = fig.subplots(rows, cols, squeeze=False, width_ratios=ratios)
     cmap = colormaps["turbo"].with_extremes(bad="black")
+
+    def frame(ax):
+        if zoom is not None:
+            ax.add_patch(Rectangle((x0 - 0.5, y0 - 0.5), x1 - x0, y1 - y0, fill=False, edgecolor="white",
+                                   lw=1.2))
 
     def disparity(ax, disp, title):
         im = ax.imshow(np.ma.masked_invalid(disp), cmap=cmap, vmin=0, vmax=max_disp, interpolation="nearest")
-        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.02).set_label("disparity px (black: none)", fontsize=8)
+        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.02).set_label("disparity px", fontsize=8)
+        ax.set_title(title, fontsize=9)
+        ax.set_axis_off()
+        frame(ax)
+
+    def close_up(ax, image, title, **kw):
+        ax.imshow(image[y0:y1, x0:x1], interpolation="nearest", **kw)
         ax.set_title(title, fontsize=9)
         ax.set_axis_off()
 
     _show(axes[0, 0], left.squeeze(), "left")
+    frame(axes[0, 0])
     disparity(axes[0, 1], disp_gt, "ground truth")
+    if zoom is not None:
+        close_up(axes[0, 2], np.ma.masked_invalid(disp_gt), f"ground truth, rows {y0}-{y1}, "
+                 f"columns {x0}-{x1}", cmap=cmap, vmin=0, vmax=max_disp)
     for row, (name, disp) in enumerate(estimates.items(), start=1):
+        disp = check_disp(disp, f"estimates[{name!r}]", shape=disp_gt.shape)
         score = evaluate(disp, disp_gt, valid=valid)[metric]
         disparity(axes[row, 0], disp, f"{name}: {metric} {score:.2f} %")
-        _show(axes[row, 1], error_image(disp, disp_gt, nonocc=nonocc), f"{name}: error"
+        _show(axes[row, 1], error_image(disp, disp_gt, nonocc=nonocc, threshold=threshold), f"{name}: error"
               + (" (occluded pixels dimmed)" if nonocc is not None else ""))
-        _error_colorbar(fig, axes[row, 1])
+        _error_colorbar(fig, axes[row, 1], threshold)
+        if zoom is not None:
+            close_up(axes[row, 2], np.ma.masked_invalid(disp), f"{name}, close-up", cmap=cmap, vmin=0,
+                     vmax=max_disp)
     return fig
 
 

@@ -1,7 +1,15 @@
 import numpy as np
+import pytest
 
 import stereo_edu as se
-from stereo_edu.viz import ERROR_BINS, colorize_disp, error_image, plot_panel
+from stereo_edu.viz import (
+    ERROR_BINS,
+    colorize_disp,
+    edge_window,
+    error_image,
+    error_threshold,
+    plot_comparison,
+)
 
 
 def test_colorize_fixed_range():
@@ -27,14 +35,63 @@ def test_error_image_bins():
     np.testing.assert_array_equal(dim[0, 0], np.array(ERROR_BINS[0][2]) // 2)
 
 
-def test_panel_saves(tmp_path):
+def test_error_image_on_a_metric_threshold():
+    gt = np.full((1, 4), 50.0)
+    est = gt + np.array([[0.0, 1.9, 2.1, 40.0]])
+    rgb = error_image(est, gt, threshold=2.0)
+    # |e| / 2: 0, 0.95 (the last good bin), 1.05 (the first bad one), 20
+    for x, b in enumerate((0, 4, 5, 9)):
+        np.testing.assert_array_equal(rgb[0, x], ERROR_BINS[b][2])
+    with pytest.raises(ValueError, match="threshold must be a number > 0, got 0"):
+        error_image(est, gt, threshold=0)
+
+
+def test_error_threshold_reads_the_metric():
+    assert error_threshold("bad2") == 2.0 and error_threshold("bad0.5") == 0.5
+    assert error_threshold("d1") is None and error_threshold("epe") is None
+
+
+def test_edge_window_finds_the_fattened_edge():
+    gt = np.full((60, 80), 10.0)
+    gt[:, 50:] = 30.0
+    gt[:, 10] = 40.0                              # an edge where both estimates agree
+    fat = gt.copy()
+    fat[20:40, 46:50] = 30.0                      # the foreground fattened by 4 px in rows 20-40
+    y0, y1, x0, x1 = edge_window(gt, {"right": gt, "fat": fat}, size=(16, 16))
+    assert (y1 - y0, x1 - x0) == (16, 16)
+    assert x0 <= 46 and x1 >= 50 and y0 >= 20 - 8 and y1 <= 40 + 8
+    assert edge_window(gt, fat, size=(16, 16)) == (y0, y1, x0, x1)      # one map: where it is wrong
+    sparse = np.full_like(gt, np.nan)
+    sparse[::3, ::2] = gt[::3, ::2]              # no edge with both sides known: where they differ
+    y0, y1, x0, x1 = edge_window(sparse, {"right": gt, "fat": fat}, size=(16, 16))
+    assert x0 <= 46 and x1 > 48 and y0 >= 20 - 8 and y1 <= 40 + 8      # the known columns 46, 48
+    sparse[:, :40] = np.nan                      # nothing wrong at all: where the ground truth is
+    assert edge_window(sparse, gt, size=(16, 16))[2] >= 40 - 8
+    with pytest.raises(ValueError, match="size must be two ints within the image's 60x80, got \\(61, 5\\)"):
+        edge_window(gt, fat, size=(61, 5))
+    with pytest.raises(ValueError, match="estimates: expected at least one"):
+        edge_window(gt, {})
+
+
+def test_comparison_has_colour_bars_and_a_close_up(tmp_path):
     s = se.load_sample("motorcycle")
     small = (slice(0, 60), slice(0, 90))
     disp = s.disp_gt[small] + 0.7
-    fig = plot_panel(s.left[small], s.disp_gt[small], {"a": disp, "b": disp}, 64, nonocc=s.nonocc[small])
+    fig = plot_comparison(s.left[small], s.disp_gt[small], {"a": disp, "b": disp + 2}, 64,
+                          nonocc=s.nonocc[small])
     assert len([ax for ax in fig.axes if ax.images]) == 6
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert labels.count("disparity px") == 3
+    assert labels.count("|error| (bad > 2 px)") == 2
+    fig = plot_comparison(s.left[small], s.disp_gt[small], disp, 64, metric="d1", zoom="auto")
+    assert len([ax for ax in fig.axes if ax.images]) == 6                 # 2 rows of 3
+    assert "error / D1 threshold" in [ax.get_ylabel() for ax in fig.axes]
     fig.savefig(tmp_path / "p.png")
     assert (tmp_path / "p.png").stat().st_size > 1000
+    with pytest.raises(ValueError, match="zoom must be \\(y0, y1, x0, x1\\) within the image's 60x90"):
+        plot_comparison(s.left[small], s.disp_gt[small], disp, 64, zoom=(0, 61, 0, 10))
+    with pytest.raises(ValueError, match="estimates\\['b'\\]"):
+        plot_comparison(s.left[small], s.disp_gt[small], {"a": disp, "b": disp[:5]}, 64)
 
 
 def test_the_pipeline_names_importable_modules_and_draws_every_stage():
