@@ -81,7 +81,8 @@ def error_image(disp, disp_gt, *, nonocc=None, threshold: float | None = None) -
     known = np.isfinite(disp_gt)
     err = np.abs(disp.astype(np.float64) - disp_gt)
     with np.errstate(divide="ignore", invalid="ignore"):
-        norm = err / threshold if threshold else np.minimum(err / 3.0, 20.0 * err / np.abs(disp_gt))
+        norm = (np.minimum(err / 3.0, 20.0 * err / np.abs(disp_gt)) if threshold is None
+                else err / threshold)
     norm = np.where(np.isfinite(norm), norm, np.inf)            # missing estimate: worst bin
     rgb = np.zeros(disp.shape + (3,), np.uint8)
     for low, high, colour in ERROR_BINS:
@@ -116,12 +117,9 @@ def error_threshold(metric: str) -> float | None:
     """The pixels of a ``bad<t>`` metric's threshold (``"bad2"``: 2.0), None for KITTI's ``d1`` and
     for the metrics that count no threshold (``epe``, ``rmse``, ``density``): the error maps then
     use KITTI's D1 scale."""
-    if metric.startswith("bad"):
-        try:
-            return float(metric[3:])
-        except ValueError:
-            pass
-    return None
+    from .metrics import THRESHOLDS
+
+    return next((float(t) for t in THRESHOLDS if metric == f"bad{t:g}"), None)
 
 
 def _error_colorbar(fig: Figure, ax, threshold: float | None) -> None:
