@@ -2,6 +2,7 @@
 
     python bench/figure1.py --out runs/figure1 [--steps 1500] [--seeds 0 1 2] [--only NAME ...]
                             [--json data/checkpoints/ablation.json] [--samples ../shared/stereo-samples]
+                            [--models data/checkpoints/figure1]
 
 Figure 1 of Yu et al. (2018) sets the usual deep pipeline, a learned cost followed by a
 traditional aggregation (architecture A), beside theirs, the same cost followed by the learned
@@ -22,12 +23,21 @@ synthetic validation of the last step (16 pairs of 128x256, the same for every r
 (full size, D = 64) and, with ``--samples``, each pair of that folder by its benchmark's headline
 metric at its own ``max_disp``.  None of these pairs is trained on.  The table prints the mean
 and the spread (lowest to highest) over the seeds of each variant.
+
+With ``--models``, the network each run ended with (its ``model.pt``) is copied there as
+``<variant>-seed<k>.pt`` and the row records its path and SHA-256, so that anyone can score the
+variants on pairs of their own without training them again
+(``stereo-edu eval FOLDER --method two-stream --checkpoint data/checkpoints/figure1/box-seed0.pt``);
+rows already in the file gain theirs too, from ``--out``.  A file already there is kept when it
+is the same network, and refused when it is not.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import shutil
 import statistics
 from pathlib import Path
 
@@ -81,6 +91,22 @@ def run(variant: str, seed: int, steps: int, out: Path, samples: list) -> dict:
     return row
 
 
+def ship(row: dict, out: Path, models: Path) -> bool:
+    """Copy the run's ``model.pt`` into ``models``, its path and SHA-256 into ``row``; False without a run."""
+    source = out / folder_name(row["variant"]) / f"seed{row['seed']}" / MODEL
+    if not source.is_file():
+        return False
+    target = models / f"{folder_name(row['variant'])}-seed{row['seed']}.pt"
+    digest = hashlib.sha256(source.read_bytes()).hexdigest()
+    if target.exists() and hashlib.sha256(target.read_bytes()).hexdigest() != digest:
+        raise SystemExit(f"{target} holds another network than {source}; move it away first")
+    models.mkdir(parents=True, exist_ok=True)
+    if not target.exists():
+        shutil.copyfile(source, target)
+    row["checkpoint"], row["sha256"] = str(target), digest
+    return True
+
+
 def spread(values: list[float]) -> str:
     if len(values) == 1:
         return f"{values[0]:.2f}"
@@ -116,6 +142,7 @@ def main() -> None:
     p.add_argument("--json", type=Path, default=Path("data/checkpoints/ablation.json"),
                    help="the file whose 'figure1' entry holds the rows (its other entries are kept)")
     p.add_argument("--samples", type=Path, help="real pairs to score each model on (never trained on)")
+    p.add_argument("--models", type=Path, help="copy each run's network here and record it in its row")
     args = p.parse_args()
     data = json.loads(args.json.read_text()) if args.json.exists() else {}
     entry = data.setdefault("figure1", {})
@@ -124,12 +151,20 @@ def main() -> None:
         raise SystemExit(f"{args.json}: its figure1 rows were trained with {entry['recipe']}, not {recipe}; "
                          "give another --json")
     entry["recipe"] = recipe
-    entry["command"] = f"python bench/figure1.py --out runs/figure1 --steps {args.steps}" + (
-        f" --samples {args.samples}" if args.samples else "")
+    entry["command"] = (f"python bench/figure1.py --out runs/figure1 --steps {args.steps}"
+                        + (f" --samples {args.samples}" if args.samples else "")
+                        + (f" --models {args.models}" if args.models else ""))
     rows = entry.setdefault("rows", [])
     samples = list(iter_dataset(args.samples)) if args.samples else []
     if samples:
         entry["samples"] = str(args.samples)
+
+    def save() -> None:
+        rows.sort(key=lambda r: (list(VARIANTS).index(r["variant"]), r["seed"]))
+        atomic_write(args.json, (json.dumps(data, indent=1) + "\n").encode())
+
+    if args.models and any([ship(r, args.out, args.models) for r in rows if "checkpoint" not in r]):
+        save()
     # Seed by seed, so that a part of the runs already sets every variant beside the others.
     for seed in args.seeds:
         for variant in args.only or VARIANTS:
@@ -137,8 +172,9 @@ def main() -> None:
                 continue
             print(f"{variant}, seed {seed}: training {args.steps} steps", flush=True)
             rows.append(run(variant, seed, args.steps, args.out, samples))
-            rows.sort(key=lambda r: (list(VARIANTS).index(r["variant"]), r["seed"]))
-            atomic_write(args.json, (json.dumps(data, indent=1) + "\n").encode())
+            if args.models:
+                ship(rows[-1], args.out, args.models)
+            save()
             print(table(rows), flush=True)
     print(table(rows))
 

@@ -1,5 +1,6 @@
 """bench/train.py and bench/figure1.py: the old path they time against, and the Figure 1 bookkeeping."""
 
+import hashlib
 import importlib.util
 import json
 import sys
@@ -112,3 +113,32 @@ def test_figure1_run_trains_and_scores_a_variant(figure1, tmp_path, monkeypatch)
     assert row["variant"] == "two-stream (sum)" and row["architecture"] == "B" and row["seed"] == 3
     assert row["aggregation"] == "two-stream" and row["fusion"] == "sum" and row["steps"] == 2
     assert row["val_epe"] > 0 and row["motorcycle_bad2"] > 0 and "samples" not in row
+
+
+def test_figure1_ships_each_runs_network_once_and_refuses_another(figure1, tmp_path, monkeypatch):
+    out, runs, models = tmp_path / "ablation.json", tmp_path / "runs", tmp_path / "models"
+
+    def fake_run(variant, seed, steps, folder, samples):
+        (folder / figure1.folder_name(variant) / f"seed{seed}").mkdir(parents=True)
+        (folder / figure1.folder_name(variant) / f"seed{seed}" / "model.pt").write_bytes(b"net %d" % seed)
+        return _row(figure1, variant, seed, 1.0)
+
+    monkeypatch.setattr(figure1, "run", fake_run)
+    argv = ["figure1.py", "--out", str(runs), "--steps", "7", "--only", "two-stream (sum)",
+            "--json", str(out)]
+    monkeypatch.setattr(sys, "argv", [*argv, "--seeds", "0"])
+    figure1.main()                                                    # no --models: nothing copied
+    assert not models.exists() and "checkpoint" not in json.loads(out.read_text())["figure1"]["rows"][0]
+    monkeypatch.setattr(sys, "argv", [*argv, "--seeds", "0", "1", "--models", str(models)])
+    figure1.main()                                  # seed 0's row gains its file, seed 1's comes with it
+    rows = json.loads(out.read_text())["figure1"]["rows"]
+    names = [Path(r["checkpoint"]).name for r in rows]
+    assert names == ["two-stream-sum-seed0.pt", "two-stream-sum-seed1.pt"]
+    assert (models / "two-stream-sum-seed1.pt").read_bytes() == b"net 1"
+    assert rows[1]["sha256"] == hashlib.sha256(b"net 1").hexdigest()
+    (models / "two-stream-sum-seed0.pt").write_bytes(b"another")
+    row = dict(rows[0])
+    del row["checkpoint"]
+    with pytest.raises(SystemExit, match="another network"):
+        figure1.ship(row, runs, models)
+    assert (models / "two-stream-sum-seed0.pt").read_bytes() == b"another"           # kept
