@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 
 import numpy as np
@@ -191,3 +192,30 @@ def test_ad_census_windows_beat_the_box_and_sgm_on_the_same_cost(moto):
     learned = _bad2(moto, method="ad-census+two-stream")
     for method in ("box", "sgm"):
         assert learned < _bad2(moto, method=method, cost="ad-census"), method
+
+
+FIGURE1 = json.loads((DEFAULT_CHECKPOINT.parent / "ablation.json").read_text())["figure1"]
+ROOT = DEFAULT_CHECKPOINT.parents[2]
+
+
+@pytest.mark.parametrize("row", FIGURE1["rows"], ids=lambda r: f"{r['variant']}-seed{r['seed']}")
+def test_each_figure1_row_ships_the_network_it_scored(row):
+    path = ROOT / row["checkpoint"]
+    assert path.parent.name == "figure1" and path.stat().st_size < 1.5e6
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == row["sha256"]
+    model, ckpt = load_checkpoint(path)
+    train = ckpt["extra"]["train"]
+    recipe = {k: v for k, v in FIGURE1["recipe"].items()}
+    assert {k: train[k] for k in recipe} == recipe and train["real"] is None        # one recipe for all
+    assert (train["aggregation"], train["seed"]) == (row["aggregation"], row["seed"])
+    assert (train["fusion"] if row["aggregation"] == "two-stream" else None) == row["fusion"]
+    assert ckpt["extra"]["step"] == row["steps"] == recipe["steps"]
+
+
+@pytest.mark.parametrize("variant", dict.fromkeys(r["variant"] for r in FIGURE1["rows"]))
+def test_a_figure1_network_scores_motorcycle_as_its_row_says(moto, variant):
+    row = next(r for r in FIGURE1["rows"] if r["variant"] == variant)           # its first seed
+    path = ROOT / row["checkpoint"]
+    disp = se.match(moto.left, moto.right, moto.max_disp, method="two-stream", checkpoint=path)
+    bad2 = se.evaluate(disp, moto.disp_gt, valid=moto.valid)["bad2"]
+    assert bad2 == pytest.approx(row["motorcycle_bad2"], abs=0.02)
