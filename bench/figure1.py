@@ -163,7 +163,8 @@ def main() -> None:
         rows.sort(key=lambda r: (list(VARIANTS).index(r["variant"]), r["seed"]))
         atomic_write(args.json, (json.dumps(data, indent=1) + "\n").encode())
 
-    if args.models and any([ship(r, args.out, args.models) for r in rows if "checkpoint" not in r]):
+    shipped = [ship(r, args.out, args.models) for r in rows if "checkpoint" not in r] if args.models else []
+    if any(shipped):                                         # every row that lacks its file, not the first
         save()
     # Seed by seed, so that a part of the runs already sets every variant beside the others.
     for seed in args.seeds:

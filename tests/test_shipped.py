@@ -205,7 +205,7 @@ def test_each_figure1_row_ships_the_network_it_scored(row):
     assert hashlib.sha256(path.read_bytes()).hexdigest() == row["sha256"]
     model, ckpt = load_checkpoint(path)
     train = ckpt["extra"]["train"]
-    recipe = {k: v for k, v in FIGURE1["recipe"].items()}
+    recipe = FIGURE1["recipe"]
     assert {k: train[k] for k in recipe} == recipe and train["real"] is None        # one recipe for all
     assert (train["aggregation"], train["seed"]) == (row["aggregation"], row["seed"])
     assert (train["fusion"] if row["aggregation"] == "two-stream" else None) == row["fusion"]
