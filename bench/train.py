@@ -1,4 +1,4 @@
-"""Speed of a training step, before and after the composed proposal stream, against conv3d in the same run.
+"""Speed of a training step, before and after the changes of issue 15, against conv3d in the same run.
 
     python bench/train.py [--repeat N] [--bf16] [--epe STEPS]
 
@@ -10,13 +10,16 @@ check and the optimiser's update.  Two networks:
   adam --lr 1e-3 --schedule cosine``): batches of two 64x160 crops, D = 64;
 - **the paper's size**, F = 32 with G = 8 (the paper gives no G), one 128x256 pair, D = 64.
 
-Each is timed **before** (the proposal stream as its four layers one after another, the sum
-fusion one proposal at a time: the code before the stream was composed into one convolution)
-and **after** (the library as it is), the two alternating step by step so that the machine's
-drift falls on both alike; the ratio is the median of the paired ratios.  The FLOPs of a step
-are counted once, on the library's path, by ``torch.utils.flop_counter.FlopCounterMode``
-(convolutions and matrix products), and the rate is given as a share of the forward + backward
-rate of a 64 -> 64, 3x3x3 conv3d in float32 measured in the same run, before and after the steps.
+Each is timed **before** (the step as it was: the proposal stream as its four layers one after
+another, the proposals made and then fused, the sum one proposal at a time, layer 37 by
+oneDNN's transposed convolution, Adam one weight at a time) and **after** (the library as it
+is: the composed proposal stream, the sum fusion from its parts with no proposal volume,
+layer 37 by output phase, the fused Adam), the two alternating step by step so that the
+machine's drift falls on both alike; the ratio is the median of the paired ratios.  The FLOPs
+of a step are counted once, on the library's path with layer 37 counted as the transposed
+convolution it is, by ``torch.utils.flop_counter.FlopCounterMode`` (convolutions and matrix
+products), and the rate is given as a share of the forward + backward rate of a 64 -> 64,
+3x3x3 conv3d in float32 measured in the same run, before and after the steps.
 
 ``--bf16`` adds the default recipe's step under bfloat16 autocast (``--bf16`` of ``stereo-edu train``);
 on a CPU without bfloat16 units (AVX2 only; the first line says what torch found) it is emulated.
@@ -35,9 +38,12 @@ import time
 
 import torch
 from deep import conv3d_rate
+from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
+from stereo_edu import train as strain
 from stereo_edu.nn import two_stream as nts
+from stereo_edu.nn.cost_net import PhaseConvTranspose3d
 from stereo_edu.nn.model import StereoNet
 from stereo_edu.train import TrainConfig, batch_at, make_optimizer, train, train_step
 
@@ -59,22 +65,47 @@ def _fuse_one_at_a_time(proposals, guidance, fusion="max"):
     return out
 
 
+def _aggregate_as_before(self, cost, Gw, keep=True):
+    """TwoStream's proposals and fusion as they were: the four layers, then the fusion of them."""
+    P = self.proposal.layers(cost) if self.mode != "no-proposals" else None
+    return self._select(cost, P, Gw), P
+
+
+def _adam_as_before(cfg: TrainConfig, params) -> torch.optim.Optimizer:
+    """The optimiser as it was: Adam (or RMSProp) one weight at a time."""
+    if cfg.optimizer == "adam":
+        return torch.optim.Adam(params, lr=cfg.lr)
+    return make_optimizer(cfg, params)
+
+
 @contextlib.contextmanager
-def before():
-    """The training step as it ran before the proposal stream was composed into one convolution."""
-    forward, fuse = nts.ProposalStream.forward, nts.fuse
-    nts.ProposalStream.forward, nts.fuse = nts.ProposalStream.layers, _fuse_one_at_a_time
+def _patched(*changes):
+    """Set ``(owner, name, value)`` for the block, then put the old values back."""
+    saved = [(owner, name, getattr(owner, name)) for owner, name, _ in changes]
+    for owner, name, value in changes:
+        setattr(owner, name, value)
     try:
         yield
     finally:
-        nts.ProposalStream.forward, nts.fuse = forward, fuse
+        for owner, name, value in saved:
+            setattr(owner, name, value)
+
+
+#: Layer 37 by oneDNN's transposed convolution, as it was.
+PLAIN_LAYER37 = (PhaseConvTranspose3d, "forward", nn.ConvTranspose3d.forward)
+
+
+def before():
+    """The training step as it ran before issue 15's changes (the docstring of this module)."""
+    return _patched((nts.TwoStream, "_aggregate", _aggregate_as_before), (nts, "fuse", _fuse_one_at_a_time),
+                    PLAIN_LAYER37, (strain, "make_optimizer", _adam_as_before))
 
 
 def stepper(cfg: TrainConfig, old: bool):
     """A function that takes the next step of a fresh run of ``cfg`` (the old path if ``old``)."""
     torch.manual_seed(cfg.seed)
     model = StereoNet(cfg.model_config()).train()
-    optimizer = make_optimizer(cfg, model.parameters())
+    optimizer = (_adam_as_before if old else make_optimizer)(cfg, model.parameters())
     state = {"step": 0}
 
     def step() -> float:
@@ -92,7 +123,7 @@ def stepper(cfg: TrainConfig, old: bool):
 def step_flops(cfg: TrainConfig) -> float:
     step = stepper(cfg, old=False)
     counter = FlopCounterMode(display=False)
-    with counter:
+    with counter, _patched(PLAIN_LAYER37):          # its phase form also multiplies zeros
         step()
     return counter.get_total_flops()
 

@@ -492,7 +492,7 @@ def _autocast(device: torch.device, enabled: bool):
 def make_optimizer(cfg: TrainConfig, params) -> torch.optim.Optimizer:
     """The optimiser of ``cfg`` (Adam or RMSProp at ``cfg.lr``) over ``params``."""
     if cfg.optimizer == "adam":
-        return torch.optim.Adam(params, lr=cfg.lr)
+        return torch.optim.Adam(params, lr=cfg.lr, fused=True)       # one kernel for all the weights
     return torch.optim.RMSprop(params, lr=cfg.lr)
 
 
@@ -526,12 +526,13 @@ def train_step(net: torch.nn.Module, optimizer: torch.optim.Optimizer, cfg: Trai
     left, right, disp_gt = (x.to(device) for x in batch)
     for group in optimizer.param_groups:
         group["lr"] = _lr_at(cfg, step)
+    likelihood = cfg.loss == "likelihood"
     with _autocast(device, cfg.bf16):
-        volumes = net(left, right, return_volumes=True)
-    if cfg.loss == "likelihood":
-        loss = likelihood_loss(volumes["aggregated"].float(), disp_gt, cfg.max_disp)
+        out = net(left, right, return_volumes=likelihood)        # the streams are not kept: less memory
+    if likelihood:
+        loss = likelihood_loss(out["aggregated"].float(), disp_gt, cfg.max_disp)
     else:
-        loss = disparity_loss(volumes["disp"].float(), disp_gt, cfg.max_disp)
+        loss = disparity_loss(out.float(), disp_gt, cfg.max_disp)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     taken = _finite_gradients(net)

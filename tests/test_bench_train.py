@@ -8,8 +8,11 @@ from pathlib import Path
 
 import pytest
 import torch
+from torch import nn
 
+from stereo_edu import train as strain
 from stereo_edu.nn import two_stream as nts
+from stereo_edu.nn.cost_net import PhaseConvTranspose3d
 from stereo_edu.nn.model import ModelConfig, StereoNet
 from stereo_edu.train import TrainConfig
 
@@ -42,15 +45,19 @@ def test_before_is_the_same_network_by_the_old_path_and_is_undone(bench_train, f
     torch.manual_seed(0)
     net = StereoNet(ModelConfig(features=2, proposals=3, max_disp=8, fusion=fusion)).eval()
     left, right = torch.rand(1, 3, 12, 20), torch.rand(1, 3, 12, 20)
-    forward, fuse = nts.ProposalStream.forward, nts.fuse
+    saved = (nts.TwoStream._aggregate, nts.fuse, PhaseConvTranspose3d.forward, strain.make_optimizer)
     with torch.no_grad():
         new = net(left, right, return_volumes=True)
         with bench_train.before():
-            assert nts.ProposalStream.forward is nts.ProposalStream.layers and nts.fuse is not fuse
+            assert nts.fuse is not saved[1] and PhaseConvTranspose3d.forward is nn.ConvTranspose3d.forward
+            assert nts.TwoStream._aggregate is not saved[0] and strain.make_optimizer is not saved[3]
             old = net(left, right, return_volumes=True)
-    assert nts.ProposalStream.forward is forward and nts.fuse is fuse
+            optimizer = strain.make_optimizer(TrainConfig(optimizer="adam"), net.parameters())
+    assert (nts.TwoStream._aggregate, nts.fuse, PhaseConvTranspose3d.forward, strain.make_optimizer) == saved
     for key in ("proposals", "aggregated", "disp"):
         torch.testing.assert_close(new[key], old[key], rtol=1e-5, atol=1e-5)
+    assert not optimizer.defaults["fused"]
+    assert strain.make_optimizer(TrainConfig(optimizer="adam"), net.parameters()).defaults["fused"]
 
 
 def test_stepper_takes_the_runs_steps_on_both_paths(bench_train):

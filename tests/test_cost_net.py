@@ -3,7 +3,7 @@ import pytest
 import torch
 from torch import nn
 
-from stereo_edu.nn.cost_net import CostNet, cost_net_flops
+from stereo_edu.nn.cost_net import CostNet, PhaseConvTranspose3d, cost_net_flops
 from stereo_edu.ref.cost_net import GROUPS, MULTIPLE, cost_net, table2
 from tests.helpers import randomize_batch_norms
 
@@ -228,3 +228,32 @@ def test_odd_max_disp_is_refused(rng):
     params = _params(net)
     with pytest.raises(ValueError, match="must be even, got 7"):
         cost_net(params, volume[0].numpy(), size=(7, 10, 12))
+
+
+# ---- layer 37 by output phase
+
+@pytest.mark.parametrize("out_ch, bias", [(1, True), (3, False)])
+@pytest.mark.parametrize("shape", [(2, 4, 3, 5, 8), (1, 4, 1, 1, 1), (1, 4, 2, 7, 1)])
+def test_phase_transposed_conv_equals_the_transposed_conv(rng, shape, out_ch, bias):
+    up = PhaseConvTranspose3d(shape[1], out_ch, bias=bias).double()
+    x = torch.from_numpy(rng.standard_normal(shape)).requires_grad_()
+    got, want = up(x), nn.ConvTranspose3d.forward(up, x)
+    assert got.shape == (shape[0], out_ch, *(2 * n for n in shape[2:]))
+    torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+    g = torch.from_numpy(rng.standard_normal(tuple(got.shape)))
+    grads = [torch.autograd.grad(y, [x, *up.parameters()], g) for y in (got, want)]
+    for a, b in zip(*grads, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
+
+
+def test_phase_transposed_conv_channels_last_float32(rng):
+    up = PhaseConvTranspose3d(8, 1)
+    x = torch.from_numpy(rng.standard_normal((2, 8, 4, 6, 10)).astype(np.float32))
+    x = x.contiguous(memory_format=torch.channels_last_3d)
+    torch.testing.assert_close(up(x), nn.ConvTranspose3d.forward(up, x), rtol=1e-5, atol=1e-5)
+
+
+def test_gradcheck_phase_transposed_conv(rng):
+    up = PhaseConvTranspose3d(2, 1).double()
+    x = torch.from_numpy(rng.standard_normal((1, 2, 2, 3, 2))).requires_grad_()
+    assert torch.autograd.gradcheck(up, (x,))

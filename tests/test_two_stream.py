@@ -323,12 +323,13 @@ def test_ref_does_not_import_torch():
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
+@pytest.mark.parametrize("fusion", ["max", "sum"])
 @pytest.mark.parametrize("mode", ["two-stream", "no-guidance", "no-proposals"])
-def test_inference_in_disparity_chunks_equals_the_whole_volume(rng, monkeypatch, mode):
+def test_inference_in_disparity_chunks_equals_the_whole_volume(rng, monkeypatch, mode, fusion):
     import stereo_edu.nn.two_stream as ts
 
     torch.manual_seed(0)
-    net = ts.TwoStream(3, 4, mode=mode).double().eval()
+    net = _randomise(ts.TwoStream(3, 4, mode=mode, fusion=fusion).double().eval())
     cost = torch.from_numpy(rng.standard_normal((2, 9, 5, 7)))
     image = torch.from_numpy(rng.random((2, 3, 5, 7)))
     with torch.no_grad():
@@ -355,3 +356,58 @@ def test_reset_identity_makes_every_proposal_a_copy_of_the_cost():
     P = stream(cost)
     assert P.shape == (2, 3, 5, 4, 6)
     assert all(torch.allclose(P[:, g], cost) for g in range(3))
+
+
+# ---- the sum fusion from the proposal stream's parts, as TwoStream computes it
+
+@pytest.mark.parametrize("G", [1, 3, 4, 8])
+@pytest.mark.parametrize("shape", [(2, 6, 5, 7), (1, 1, 1, 1), (1, 3, 4, 1), (1, 5, 2, 3)])
+def test_guided_sum_of_the_parts_equals_the_fusion_of_the_proposals(rng, shape, G):
+    B, D_, H_, W_ = shape
+    stream = _randomise(nts.ProposalStream(G).double())
+    cost = torch.from_numpy(rng.standard_normal(shape))
+    guidance = torch.softmax(torch.from_numpy(rng.standard_normal((B, G, H_, W_))), dim=1)
+    filtered, biases = stream.parts(cost)
+    k = max(1, 8 // G)
+    assert filtered.shape == (B, -(-D_ // k), H_, W_, k, G) and biases.shape == (1, G, H_, W_)
+    layers = stream.layers(cost)
+    torch.testing.assert_close(stream.assemble(filtered, biases, D_), layers, rtol=1e-12, atol=1e-12)
+    want = nts.fuse(layers, guidance, "sum")
+    torch.testing.assert_close(nts.guided_sum(filtered, guidance, biases, D_), want, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_gradcheck_guided_sum(rng, k):
+    filtered = torch.from_numpy(rng.standard_normal((2, 3, 4, 5, k, 3))).requires_grad_()
+    guidance = torch.from_numpy(rng.random((2, 3, 4, 5))).requires_grad_()
+    biases = torch.from_numpy(rng.standard_normal((1, 3, 4, 5))).requires_grad_()
+    depth = 3 * k - 1
+    def fusion(f, g, b):
+        return nts.guided_sum(f, g, b, depth)
+
+    assert torch.autograd.gradcheck(fusion, (filtered, guidance, biases))
+
+
+def test_sum_fusion_gradients_equal_those_of_the_proposals_fused(rng):
+    """The weights' gradients through guided_sum are those of the four layers, then fuse."""
+    net = _randomise(nts.TwoStream(3, 4, fusion="sum").double())
+    cost = torch.from_numpy(rng.standard_normal((2, 6, 5, 7))).requires_grad_()
+    image = torch.from_numpy(rng.random((2, 3, 5, 7)))
+    grads = []
+    for aggregate in (lambda: net(cost, image),
+                      lambda: nts.fuse(net.proposal.layers(cost), net.guidance(image), "sum")):
+        net.zero_grad()
+        cost.grad = None
+        (aggregate() ** 2).sum().backward()
+        grads.append([cost.grad.clone()] + [p.grad.clone() for p in net.parameters()])
+    for got, want in zip(*grads, strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-10, atol=1e-12)
+
+
+def test_sum_fusion_keeps_the_proposals_only_when_asked(rng):
+    net = _randomise(nts.TwoStream(3, 4, fusion="sum").double())
+    cost = torch.from_numpy(rng.standard_normal((1, 6, 5, 7)))
+    image = torch.from_numpy(rng.random((1, 3, 5, 7)))
+    out, P, Gw = net(cost, image, return_streams=True)
+    torch.testing.assert_close(P, net.proposal(cost), rtol=0, atol=0)
+    torch.testing.assert_close(net(cost, image), out, rtol=0, atol=0)

@@ -16,7 +16,7 @@ from torch import nn
 from ..ref.cost_net import check_features, check_size, cost_net_flops, padded_size
 from .features import ConvBN, DeconvBN
 
-__all__ = ["CostNet", "cost_net_flops"]
+__all__ = ["CostNet", "PhaseConvTranspose3d", "cost_net_flops"]
 
 
 class CostNet(nn.Module):
@@ -42,7 +42,8 @@ class CostNet(nn.Module):
       35 (2F -> 2F) + layer 23, 36 (2F -> F) + layer 20: each added after the
       unit's own BN and ReLU, as GC-Net does, and no ReLU after the sum;
     - layer 37: ``ConvTranspose3d(F, 1, 3, stride=2)`` with a bias and no BN
-      or ReLU, to full resolution.
+      or ReLU, to full resolution (computed by output phase,
+      :class:`PhaseConvTranspose3d`).
 
     GC-Net's wiring is the one that reproduces the figures measured for the
     paper's network in ``ANCHORS.md`` (the paper itself gives no counts):
@@ -90,7 +91,7 @@ class CostNet(nn.Module):
         self.layer34 = DeconvBN(2 * c, 2 * c)
         self.layer35 = DeconvBN(2 * c, 2 * c)
         self.layer36 = DeconvBN(2 * c, c)
-        self.layer37 = nn.ConvTranspose3d(c, 1, 3, stride=2, padding=1, output_padding=1, bias=True)
+        self.layer37 = PhaseConvTranspose3d(c, 1)
 
     def extra_repr(self) -> str:
         return f"features={self.features}"
@@ -143,3 +144,42 @@ class CostNet(nn.Module):
         x = self.layer36(x) + x20                                    # (B, F, D2', H2', W2')
         cost = self.layer37(x)[:, 0]                                 # (B, 2 D2', 2 H2', 2 W2')
         return cost[:, :D, :H, :W]                                   # (B, D, H, W)
+
+
+
+class PhaseConvTranspose3d(nn.ConvTranspose3d):
+    """``ConvTranspose3d(in_ch, out_ch, 3, stride=2, padding=1, output_padding=1)``, computed by output phase.
+
+    A transposed convolution of stride 2 writes each output voxel from at most two input voxels
+    per axis: along one axis, ``out[2i] = w[1] x[i]`` and ``out[2i + 1] = w[2] x[i] + w[0] x[i + 1]``.
+    So the eight phases ``(d, h, w) mod 2`` of the output are one ordinary 2x2x2 convolution of
+    ``x`` (padded by one at the far end) with ``8 out_ch`` output channels, interleaved afterwards:
+    the same numbers to rounding, the weights and their names the layer's own.  It is layer 37
+    (one output channel), where oneDNN's transposed kernel is slow: forward and backward take
+    about half the time on a CPU (for layers 33-36, with 2F or F outputs, the transposed kernel
+    is the faster, and they keep it).
+
+    Examples
+    --------
+    >>> up = PhaseConvTranspose3d(4, 1)
+    >>> x = torch.rand(1, 4, 2, 3, 5)
+    >>> plain = nn.ConvTranspose3d.forward(up, x)
+    >>> up(x).shape, bool(torch.allclose(up(x), plain, atol=1e-6))
+    (torch.Size([1, 1, 4, 6, 10]), True)
+    """
+
+    def __init__(self, in_ch: int, out_ch: int, bias: bool = True):
+        super().__init__(in_ch, out_ch, 3, stride=2, padding=1, output_padding=1, bias=bias)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # x: (B, C, D, H, W) -> (B, O, 2D, 2H, 2W)
+        taps = x.new_zeros(2, 2, 3)                 # [phase, input offset, kernel tap], as above
+        taps[0, 0, 1] = taps[1, 0, 2] = taps[1, 1, 0] = 1.0
+        out = self.out_channels
+        w = torch.einsum("adk,beh,cfl,iokhl->abcoidef", taps, taps, taps, self.weight.to(x.dtype))
+        bias = None if self.bias is None else self.bias.to(x.dtype).repeat(8)
+        padded = F.pad(x, (0, 1, 0, 1, 0, 1))                                  # x at i + 1 on every axis
+        y = F.conv3d(padded, w.reshape(8 * out, -1, 2, 2, 2), bias)              # (B, 8 out, D, H, W)
+        B, _, D, H, W = y.shape
+        y = y.view(B, 2, 2, 2, out, D, H, W).permute(0, 4, 5, 1, 6, 2, 7, 3)      # (B, out, D, 2, H, 2, W, 2)
+        return y.reshape(B, out, 2 * D, 2 * H, 2 * W)

@@ -148,12 +148,14 @@ class StereoNet(nn.Module):
     def extra_repr(self) -> str:
         return f"config={self.config}"
 
-    def _aggregate(self, cost: torch.Tensor, left: torch.Tensor) -> tuple[torch.Tensor, dict]:
-        """The aggregated cost, and the two streams (two-stream modes only)."""
+    def _aggregate(self, cost: torch.Tensor, left: torch.Tensor, streams: bool) -> tuple[torch.Tensor, dict]:
+        """The aggregated cost, and (two-stream modes, if ``streams``) the two streams."""
         cfg = self.config
-        if self.aggregation is not None:
+        if self.aggregation is not None and streams:
             aggregated, proposals, guidance = self.aggregation(cost, left, return_streams=True)
             return aggregated, {"proposals": proposals, "guidance": guidance}
+        if self.aggregation is not None:
+            return self.aggregation(cost, left), {}
         return FILTERS[cfg.aggregation](cost, left, cfg), {}
 
     def _classical_cost(self, left: torch.Tensor, right: torch.Tensor, max_disp: int) -> torch.Tensor:
@@ -194,7 +196,7 @@ class StereoNet(nn.Module):
             volume = feature_volume(feat_left, feat_right, max_disp // 2)        # (B, 2F, D/2, H2, W2)
             del feat_left, feat_right
             cost = self.cost_net(volume, size=(max_disp, H, W))                  # (B, D, H, W): C0
-            aggregated, streams = self._aggregate(cost, left)                # (B, D, H, W)
+            aggregated, streams = self._aggregate(cost, left, return_volumes)  # (B, D, H, W)
         else:
             raw = self._classical_cost(left, right, max_disp)               # (B, D, H, W) in [0, 1]
             scale = self.log_scale.exp()
@@ -202,10 +204,10 @@ class StereoNet(nn.Module):
             if self.config.proposal_stream == "windows":
                 # The windows are linear in C0: filter the unscaled cost, whose confidence does
                 # not depend on the learned scale, then scale (the NumPy twin does the same).
-                aggregated, streams = self._aggregate(raw, left)
+                aggregated, streams = self._aggregate(raw, left, return_volumes)
                 aggregated = aggregated * scale
             else:
-                aggregated, streams = self._aggregate(cost, left)
+                aggregated, streams = self._aggregate(cost, left, return_volumes)
         if aggregated.dtype in (torch.bfloat16, torch.float16):              # under autocast: a bf16
             aggregated = aggregated.float()                                  # disparity is 0.25 px coarse
         with torch.autocast(aggregated.device.type, enabled=False):

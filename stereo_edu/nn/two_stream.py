@@ -18,7 +18,7 @@ from ..checks import check_positive_int
 from ..ref.two_stream import FUSIONS, MODES, check_fusion, check_mode
 from .checks import check_cost, check_image
 
-__all__ = ["ProposalStream", "GuidanceStream", "TwoStream", "fuse", "MODES", "FUSIONS"]
+__all__ = ["ProposalStream", "GuidanceStream", "TwoStream", "fuse", "guided_sum", "MODES", "FUSIONS"]
 
 
 def check_cost_image(cost, image) -> None:
@@ -55,12 +55,14 @@ class ProposalStream(nn.Module):
 
     Being linear, the four layers compose into one 2-D convolution over
     (h, w) (:meth:`kernel`), and that is how :meth:`forward` computes them: its
-    input channels are the cost at ``d - 1, d, d + 1``, and the biases, which
-    the zero padding trims at the border, come from the same filter applied to
-    an image of ones.  The numbers are those of the four layers run one after
-    the other (:meth:`layers`; the NumPy twin does the same), to rounding; a
-    CPU computes them several times faster, because the stream's G-channel
-    volumes are made once instead of four times (``bench/train.py``).
+    input channels are the cost at ``d - 1, d, d + 1`` (of a few neighbouring
+    disparities at once, :meth:`parts`), and the biases, which the zero padding
+    trims at the border, come from the same filter applied to an image of ones.
+    The numbers are those of the four layers run one after the other
+    (:meth:`layers`; the NumPy twin does the same), to rounding; a CPU computes
+    them several times faster, because the stream's G-channel volumes are made
+    once instead of four times (``bench/train.py``).  :class:`TwoStream` with the
+    sum fusion makes no proposal volume at all (:func:`guided_sum`).
 
     References
     ----------
@@ -100,17 +102,43 @@ class ProposalStream(nn.Module):
         return self
 
     def forward(self, cost: torch.Tensor) -> torch.Tensor:
-        # cost: (B, D, H, W) -> proposals (B, G, D, H, W), a view of a (B, D, H, W, G) tensor
+        # cost: (B, D, H, W) -> proposals (B, G, D, H, W)
+        return self.assemble(*self.parts(cost), depth=cost.shape[1])
+
+    def parts(self, cost: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The proposals in two parts: the filtered cost and the biases ``(1, G, H, W)``.
+
+        The filtered cost is ``(B, ceil(D / k), H, W, k, G)``: the convolution takes ``k``
+        disparities in one row, its input channels the cost at ``k d - 1, ..., k d + k`` and its
+        output channels the ``k`` disparities' ``G`` proposals, so that it has at least 8 of them
+        (``k = max(1, 8 // G)``): oneDNN's kernel fills its registers and, at G = 4, takes 0.6x
+        the time of one disparity a row, forward and backward.  The proposals are the two parts'
+        sum (:meth:`assemble`); the biases do not depend on ``d``, so a fusion that is linear in
+        the proposals (the sum) adds them after it, one plane per proposal instead of a volume
+        (:func:`guided_sum`).
+        """
         check_cost(cost)
         B, D, H, W = cost.shape
-        x = torch.nn.functional.pad(cost, (0, 0, 0, 0, 1, 1))                 # (B, D + 2, H, W)
-        taps = torch.stack([x[:, :D], x[:, 1:D + 1], x[:, 2:]], dim=-1)     # (B, D, H, W, 3): d - 1, d, d + 1
-        taps = taps.view(B * D, H, W, 3).permute(0, 3, 1, 2)                # (B D, 3, H, W), channels last
         weight, bias = (t.to(cost.dtype) for t in self.kernel())
-        out = torch.nn.functional.conv2d(taps, weight[:, :3], padding=1)   # (B D, G, H, W)
+        G = weight.shape[0]
+        k = max(1, 8 // G)
+        rows = -(-D // k)
+        x = torch.nn.functional.pad(cost, (0, 0, 0, 0, 1, 1 + rows * k - D))   # (B, rows k + 2, H, W)
+        taps = x.unfold(1, k + 2, k).reshape(B * rows, H, W, k + 2)          # cost at k j - 1 ... k j + k
+        taps = taps.permute(0, 3, 1, 2)                                 # (B rows, k + 2, H, W), channels last
+        packed = torch.stack([torch.nn.functional.pad(weight[:, :3], (0, 0, 0, 0, r, k - 1 - r))
+                              for r in range(k)])                           # (k, G, k + 2, 3, 3)
+        out = torch.nn.functional.conv2d(taps, packed.flatten(0, 1), padding=1)   # (B rows, k G, H, W)
         ones = cost.new_ones(1, 1, H, W)                                    # the biases, the same at every d
         biases = torch.nn.functional.conv2d(ones, weight[:, 3:], bias, padding=1)   # (1, G, H, W)
-        return (out.view(B, D, -1, H, W) + biases).permute(0, 2, 1, 3, 4)   # (B, G, D, H, W)
+        return out.permute(0, 2, 3, 1).view(B, rows, H, W, k, G), biases
+
+    @staticmethod
+    def assemble(filtered: torch.Tensor, biases: torch.Tensor, depth: int) -> torch.Tensor:
+        """The proposals ``(B, G, depth, H, W)`` from the :meth:`parts` of a cost of ``depth`` disparities."""
+        B, rows, H, W, k, G = filtered.shape
+        P = filtered.permute(0, 5, 1, 4, 2, 3).reshape(B, G, rows * k, H, W)[:, :, :depth]
+        return P + biases[:, :, None]
 
     def layers(self, cost: torch.Tensor) -> torch.Tensor:
         """The same proposals as :meth:`forward`, by the four layers one after another, as
@@ -276,6 +304,68 @@ def fuse(proposals: torch.Tensor, guidance: torch.Tensor, fusion: str = "max") -
     return weighted.sum(dim=1) if fusion == "sum" else weighted.amax(dim=1)  # (B, D, H, W)
 
 
+class _WeightedSum(torch.autograd.Function):
+    """``out[b, k j + r, h, w] = sum_g x[b, j, h, w, r, g] * w[b, 0, h, w, g]``, by hand.
+
+    For ``x (B, rows, H, W, k, G)`` (:meth:`ProposalStream.parts`) and ``w (B, 1, H, W, G)``, the
+    product summed over g with fewer passes over the volume than autograd makes: the forward
+    adds one proposal at a time (no G-channel product is made), the backward makes the gradient
+    of ``x`` in ``x``'s own layout (no copy before the convolution's backward) and that of ``w``
+    as one product summed over the disparities.
+    """
+
+    @staticmethod
+    def forward(ctx, x, w):
+        ctx.save_for_backward(x, w)
+        B, rows, H, W, k, G = x.shape
+        out = x.new_empty((B, rows, k, H, W), dtype=torch.result_type(x, w))
+        for r in range(k):
+            o = torch.mul(x[..., r, 0], w[..., 0], out=out[:, :, r])
+            for g in range(1, G):
+                o.addcmul_(x[..., r, g], w[..., g])
+        return out.view(B, rows * k, H, W)
+
+    @staticmethod
+    def backward(ctx, grad):
+        x, w = ctx.saved_tensors
+        B, rows, H, W, k, G = x.shape
+        grad = grad.reshape(B, rows, k, H, W).permute(0, 1, 3, 4, 2)[..., None]   # (B, rows, H, W, k, 1)
+        grad_x = grad_w = None
+        if ctx.needs_input_grad[0]:
+            grad_x = torch.empty_like(x, dtype=grad.dtype)                  # in x's layout
+            grad_x = torch.mul(grad, w[:, :, :, :, None], out=grad_x).to(x.dtype)
+        if ctx.needs_input_grad[1]:
+            grad_w = (grad * x).sum(dim=(1, 4)).to(w.dtype)[:, None]                # (B, 1, H, W, G)
+        return grad_x, grad_w
+
+
+def guided_sum(filtered: torch.Tensor, guidance: torch.Tensor, biases: torch.Tensor,
+               depth: int) -> torch.Tensor:
+    """The sum fusion computed from the proposal stream's parts (:meth:`ProposalStream.parts`).
+
+    ``fuse(ProposalStream.assemble(filtered, biases, depth), guidance, "sum")`` to rounding:
+    ``sum_g G_g (F_g + b_g) = sum_g G_g F_g + sum_g G_g b_g``, the second term one plane.  This is
+    how :class:`TwoStream` computes the sum fusion; in a training step it takes about half the
+    time of the proposals made and then summed (``bench/train.py``).
+
+    Parameters
+    ----------
+    filtered : (B, rows, H, W, k, G) float tensor
+        ``rows k >= depth``.
+    guidance : (B, G, H, W) float tensor
+    biases : (1 or B, G, H, W) float tensor
+    depth : int
+        D, the disparities of the cost.
+
+    Returns
+    -------
+    cost : (B, depth, H, W) tensor
+    """
+    weights = guidance.permute(0, 2, 3, 1)[:, None].contiguous()           # (B, 1, H, W, G), small
+    out = _WeightedSum.apply(filtered, weights)[:, :depth]                   # (B, depth, H, W)
+    return out + (guidance * biases).sum(dim=1, keepdim=True)
+
+
 class TwoStream(nn.Module):
     """Learned cost aggregation: proposal stream, guidance stream and their fusion (Algorithm 1).
 
@@ -334,9 +424,18 @@ class TwoStream(nn.Module):
         slice_bytes = B * self.proposals * H * W * cost.element_size()
         if not return_streams and not torch.is_grad_enabled() and D * slice_bytes > INFERENCE_CHUNK_BYTES:
             return self._select_in_chunks(cost, Gw, max(1, INFERENCE_CHUNK_BYTES // slice_bytes))
-        P = self.proposal(cost) if self.mode != "no-proposals" else None           # (B, G, D, H, W)
-        out = self._select(cost, P, Gw)
+        out, P = self._aggregate(cost, Gw, keep=return_streams)                # P: (B, G, D, H, W)
         return (out, P, Gw) if return_streams else out
+
+    def _aggregate(self, cost, Gw, keep: bool = True):
+        """The proposals and their fusion: ``(C_a, P)``, P None unless ``keep`` (or the mode needs it)."""
+        if self.mode == "two-stream" and self.fusion == "sum":               # linear: no proposal volume
+            D = cost.shape[1]
+            filtered, biases = self.proposal.parts(cost)
+            out = guided_sum(filtered, Gw, biases, D)
+            return out, (self.proposal.assemble(filtered, biases, D) if keep else None)
+        P = self.proposal(cost) if self.mode != "no-proposals" else None
+        return self._select(cost, P, Gw), P
 
     def _select(self, cost, P, Gw):
         """Steps 8-9 for this mode: proposals (or G copies of the cost) weighted, max over G."""
@@ -359,9 +458,5 @@ class TwoStream(nn.Module):
         for d0 in range(0, D, chunk):
             d1 = min(d0 + chunk, D)
             lo, hi = max(d0 - 1, 0), min(d1 + 1, D)                                 # with the halo
-            part = cost[:, lo:hi]
-            P = None
-            if self.mode != "no-proposals":
-                P = self.proposal(part)[:, :, d0 - lo: d1 - lo]                      # (B, G, d1 - d0, H, W)
-            out[:, d0:d1] = self._select(cost[:, d0:d1], P, Gw)
+            out[:, d0:d1] = self._aggregate(cost[:, lo:hi], Gw, keep=False)[0][:, d0 - lo: d1 - lo]
         return out
