@@ -42,7 +42,10 @@ MATCH_PEAK = {
 }
 #: One training step of the shipped network (F = 8, G = 4, Adam) as ``(volumes, fixed bytes)``:
 #: volumes of ``batch x max_disp x H x W`` float32 for the activations kept for the backward
-#: pass, measured at crops of 128x256 and 256x512, batch 2.
+#: pass, measured at crops of 128x256 and 256x512, batch 2, when the sum fusion still made the
+#: proposals.  Since it makes none, the same step peaks at about 25 volumes at 256x512 (38 with
+#: the max fusion, which does make them); the larger figure is kept, on the safe side, for the
+#: aggregations not measured.
 TRAIN_PEAK = (62.0, 170 * 2**20)
 _FIXED = 64 * 2**20                 # the interpreter, libraries and small buffers beside the job
 _UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
