@@ -146,7 +146,6 @@ class CostNet(nn.Module):
         return cost[:, :D, :H, :W]                                   # (B, D, H, W)
 
 
-
 class PhaseConvTranspose3d(nn.ConvTranspose3d):
     """``ConvTranspose3d(in_ch, out_ch, 3, stride=2, padding=1, output_padding=1)``, computed by output phase.
 
@@ -156,8 +155,8 @@ class PhaseConvTranspose3d(nn.ConvTranspose3d):
     ``x`` (padded by one at the far end) with ``8 out_ch`` output channels, interleaved afterwards:
     the same numbers to rounding, the weights and their names the layer's own.  It is layer 37
     (one output channel), where oneDNN's transposed kernel is slow: forward and backward take
-    about half the time on a CPU (for layers 33-36, with 2F or F outputs, the transposed kernel
-    is the faster, and they keep it).
+    about two thirds of its time on a CPU (for layers 33-36, with 2F or F outputs, the
+    transposed kernel is the faster, and they keep it).
 
     Examples
     --------
