@@ -37,9 +37,12 @@ MATCH_PEAK = {
     "wta": (1.25, 6), "box": (2.0, 8), "guided": (2.0, 64), "sgm": (3.0, 17), "bilateral": (2.35, 101),
     "cross": (2.0, 25), "cross-sgm": (4.0, 17), "fused": (1.0, 24), "best-classical": (1.0, 30),
     "opencv-sgbm": (0.0, 20),
-    "two-stream": (13.0, 241), "census+two-stream": (15.5, 0), "ad-census+two-stream": (15.5, 0),
+    "two-stream": (7.0, 400), "census+two-stream": (15.5, 0), "ad-census+two-stream": (15.5, 0),
     "best-learned": (15.5, 0),
 }
+# "two-stream" since its sum fusion makes no proposal volume (13 volumes + 241 planes before): the
+# resident size's growth as tests/test_memory.py measures it, 754, 811 and 1726 planes at 420x640
+# (max_disp 48), 500x741 (64) and 300x741 (192), fitted within 5 %.
 #: One training step of the shipped network (F = 8, G = 4, Adam) as ``(volumes, fixed bytes)``:
 #: volumes of ``batch x max_disp x H x W`` float32 for the activations kept for the backward
 #: pass, measured at crops of 128x256 and 256x512, batch 2, when the sum fusion still made the
