@@ -23,7 +23,7 @@ from .data.samples import dataset_pairs, load_sample, sample_files, sample_names
 from .metrics import evaluate
 from .pipeline import PRESETS, match
 from .ref.aggregate import METHODS as AGGREGATION_METHODS
-from .ref.cost import COSTS
+from .ref.cost import COSTS, OUTSIDE
 from .ref.disparity import SUBPIXEL_FITS
 from .ref.model import AGGREGATIONS as NETWORK_AGGREGATIONS
 from .registry import check_method, costs, get_cost, get_matcher, methods
@@ -145,7 +145,8 @@ def _parse_param(text: str) -> tuple[str, object]:
 #: ``se.match`` arguments that have flags of their own: ``-p`` may not set them.
 _RESERVED = {"method": "--method", "cost": "--cost", "subpixel": "--subpixel", "lr_check": "--lr-check",
              "lr_threshold": "--lr-threshold", "speckles": "--speckles", "fill": "--fill",
-             "median_radius": "--median-radius", "fuse": "--no-fuse", "max_disp": "--max-disp",
+             "median_radius": "--median-radius", "outside": "--outside", "fuse": "--no-fuse",
+             "max_disp": "--max-disp",
              "checkpoint": "--checkpoint", "left": "the LEFT argument", "right": "the RIGHT argument",
              "cost_params": "se.match(..., cost_params=...) from Python (the command takes the "
                             "cost's defaults)"}
@@ -160,8 +161,8 @@ def _match_options(args) -> dict:
     if args.checkpoint is not None:
         params["checkpoint"] = args.checkpoint
     fuse = {} if args.fuse else {"fuse": False}              # learned matchers take no fuse
-    refine = {k: v for k, v in (("lr_threshold", args.lr_threshold), ("median_radius", args.median_radius))
-              if v is not None}                      # matchers' presets keep their own otherwise
+    refine = {k: v for k, v in (("lr_threshold", args.lr_threshold), ("median_radius", args.median_radius),
+                                ("outside", args.outside)) if v is not None}   # else the defaults
     return dict(method=args.method, cost=args.cost, subpixel=args.subpixel or False, lr_check=args.lr_check,
                 speckles=args.speckles, fill=args.fill, **refine, **fuse, **params)
 
@@ -459,6 +460,10 @@ def _add_match_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fill", action="store_true", help="fill holes (background interpolation + median)")
     p.add_argument("--median-radius", type=int, metavar="R",
                    help="radius of the weighted median after filling (default 9)")
+    p.add_argument("--outside", choices=OUTSIDE,
+                   help="cost of the hypotheses whose right pixel lies outside the image: worst (the "
+                        "default) or the mean of the pixel's others, which lets aggregation carry the "
+                        "surface to the left border")
     p.add_argument("--no-fuse", dest="fuse", action="store_false",
                    help="run ad-census + sgm stage by stage, not as the fused compiled pass")
 

@@ -114,7 +114,8 @@ def best_learned(left, right, max_disp: int, *, checkpoint=None, device: str = "
 best_learned.lr_checked = True
 
 
-def cost_volume(left, right, max_disp: int, *, cost: str = "ad", **params) -> np.ndarray:
+def cost_volume(left, right, max_disp: int, *, cost: str = "ad", outside: str = "worst",
+                **params) -> np.ndarray:
     """Matching cost of a rectified pair, by cost name.
 
     Parameters
@@ -125,13 +126,18 @@ def cost_volume(left, right, max_disp: int, *, cost: str = "ad", **params) -> np
         Number of disparity hypotheses ``0 .. max_disp - 1``, at most W.
     cost : str
         A name from :func:`stereo_edu.costs`.
+    outside : {"worst", "mean"}
+        What the hypotheses whose right pixel ``x - d`` lies outside the image cost: ``"worst"``,
+        1.0, as the costs give them; ``"mean"``, the mean of the pixel's other hypotheses
+        (:func:`stereo_edu.ref.cost.outside_mean`: near the left border aggregation then
+        carries the surface in from the image instead of a wrong match).
     **params
         Options of that cost.
 
     Returns
     -------
     cost : (D, H, W) float32 ndarray
-        In [0, 1], lower is better; 1.0 where ``x - d < 0``.
+        In [0, 1], lower is better; where ``x - d < 0``, 1.0 or the mean (``outside``).
 
     Examples
     --------
@@ -141,8 +147,10 @@ def cost_volume(left, right, max_disp: int, *, cost: str = "ad", **params) -> np
     """
     fn = registry.get_cost(cost)
     registry.check_params(fn, "cost", cost, params, skip=3)
+    outside = ref_cost.check_outside(outside)
     left, right = check_pair(left, right)
-    return fn(left, right, max_disp, **params)
+    volume = fn(left, right, max_disp, **params)
+    return ref_cost.outside_mean(volume) if outside == "mean" else volume
 
 
 def aggregate(cost, left, right=None, *, method: str = "box", **params) -> np.ndarray:
@@ -188,8 +196,8 @@ def _aggregate_made(volume: np.ndarray, left: np.ndarray, right: np.ndarray, met
 
 def match(left, right, max_disp: int, *, method: str = "box", cost: str | None = None,
           subpixel: bool | str = False, lr_check: bool = False, lr_threshold: float = 1.0, speckles: int = 0,
-          fill: bool = False, median_radius: int = 9, cost_params: dict | None = None, fuse: bool = True,
-          **params) -> np.ndarray:
+          fill: bool = False, median_radius: int = 9, cost_params: dict | None = None, outside: str = "worst",
+          fuse: bool = True, **params) -> np.ndarray:
     """Disparity map of a rectified pair.
 
     Parameters
@@ -224,6 +232,10 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
         The radius of that weighted median's window.
     cost_params : dict, optional
         Options of the cost.
+    outside : {"worst", "mean"}
+        The cost of hypotheses whose right pixel lies outside the image, as in
+        :func:`cost_volume`; ``"mean"`` lets aggregation decide them near the left border
+        (the presets of :data:`PRESETS` use it).
     fuse : bool
         Where one compiled pass computes what the stages would (cost ``"ad-census"``,
         method ``"sgm"``, uint8 images, Numba installed), run it:
@@ -261,6 +273,7 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
                          "a patch size in pixels >= 0 (0: keep every patch)")
     lr_threshold = check_number("lr_threshold", lr_threshold, 0, lo_open=False, hint=" (pixels)")
     median_radius = check_int("median_radius", median_radius, 0, 2**15, "a window radius in pixels >= 0")
+    outside = ref_cost.check_outside(outside)
     raw = (left, right)
     left, right = check_pair(left, right)     # convert once; later checks are cheap on float32
     matcher = registry.get_matcher(method)
@@ -270,7 +283,7 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
         _check_memory("fused" if fusable else method, left.shape[:2], max_disp)
     if matcher is not None:
         given = [name for name, v in [("cost", cost), ("cost_params", cost_params),
-                                      ("subpixel", fit)] if v]
+                                      ("subpixel", fit), ("outside", outside != "worst")] if v]
         if given:
             raise ValueError(f"method {method!r} computes its own cost volume, so {', '.join(given)} "
                              "does not apply (lr_check, speckles and fill do)")
@@ -283,10 +296,12 @@ def match(left, right, max_disp: int, *, method: str = "box", cost: str | None =
                                           threshold=lr_threshold)
     elif fusable:
         disp = fused.ad_census_sgm_select(*raw, max_disp, subpixel=fit, lr_check=lr_check,
-                                          lr_threshold=lr_threshold, **(cost_params or {}), **params)
+                                          lr_threshold=lr_threshold, outside=outside, **(cost_params or {}),
+                                          **params)
     else:
         with made_here():                   # the volumes below are made here, from the checked pair
-            volume = cost_volume(left, right, max_disp, cost=cost or "ad", **(cost_params or {}))
+            volume = cost_volume(left, right, max_disp, cost=cost or "ad", outside=outside,
+                                 **(cost_params or {}))
             volume = _aggregate_made(volume, left, right, method, params)
             disp = select(volume, subpixel=fit or False, lr_check=lr_check, lr_threshold=lr_threshold)
     return refine(disp, left, speckles=speckles, fill=fill, median_radius=median_radius)

@@ -157,13 +157,13 @@ def test_eval_max_disp_and_the_refinement_flags(tmp_path, capsys):
     write_scene(tmp_path / "ds" / "A", rng, H=12, W=80)
     argv = ["eval", str(tmp_path / "ds"), "--method", "sgm", "--cost", "ad-census", "--max-disp", "24",
             "--subpixel", "equiangular", "--lr-check", "--lr-threshold", "2", "--fill",
-            "--median-radius", "3", "--json"]
+            "--median-radius", "3", "--outside", "mean", "--json"]
     assert main(argv) == 0
     got = json.loads(capsys.readouterr().out)
     assert got["max_disp"] == 24
     s = se.load_sample(tmp_path / "ds" / "A")
     want = se.evaluate(se.match(s.left, s.right, 24, method="sgm", cost="ad-census", subpixel="equiangular",
-                                lr_check=True, lr_threshold=2.0, fill=True, median_radius=3),
+                                lr_check=True, lr_threshold=2.0, fill=True, median_radius=3, outside="mean"),
                        s.disp_gt, valid=s.valid, nonocc=s.nonocc)
     for k, v in want.items():
         assert got[k] == pytest.approx(v)
@@ -174,6 +174,10 @@ def test_eval_max_disp_and_the_refinement_flags(tmp_path, capsys):
     assert main(["match", "motorcycle", "-p", "lr_threshold=2", "-o", str(tmp_path / "x.pfm")]) == 2
     assert "lr_threshold is not an option of the method; use --lr-threshold" in capsys.readouterr().err
     assert not (tmp_path / "x.pfm").exists()
+    assert main(["eval", str(tmp_path / "ds"), "--outside", "zero"]) == 2
+    assert "argument --outside: invalid choice: 'zero'" in capsys.readouterr().err
+    assert main(["eval", str(tmp_path / "ds"), "--method", "best-classical", "--outside", "mean"]) == 2
+    assert "computes its own cost volume, so outside does not apply" in capsys.readouterr().err
 
 
 def test_eval_over_a_folder_reports_each_broken_scene_beside_the_others(tmp_path, capsys):

@@ -351,3 +351,50 @@ def test_grey_is_the_channel_mean_to_the_bit(rng, channels, dtype):
     image = rng.random((31, 47, channels), dtype=np.float32)
     np.testing.assert_array_equal(to_grey(image, dtype), image.mean(axis=2, dtype=dtype))
     assert to_grey(image).dtype == np.float32
+
+
+# ---- hypotheses whose right pixel is outside the image -------------------------------------------
+
+@pytest.mark.parametrize("D, W", [(5, 9), (9, 5), (1, 4), (4, 1), (6, 6)])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_outside_mean_is_the_mean_of_the_visible_hypotheses(rng, D, W, dtype):
+    cost = rng.random((D, 3, W)).astype(dtype)
+    got = ref_cost.outside_mean(cost)
+    assert got.dtype == dtype and got is not cost
+    for x in range(W):
+        for d in range(D):
+            want = cost[:x + 1, :, x].mean(axis=0) if d > x else cost[d, :, x]
+            np.testing.assert_allclose(got[d, :, x], want, rtol=1e-6)
+    assert not np.shares_memory(got, cost)
+
+
+def test_outside_mean_leaves_its_input_and_a_constant_volume_alone(rng):
+    cost = np.full((6, 4, 8), 0.25, np.float32)
+    before = cost.copy()
+    np.testing.assert_array_equal(ref_cost.outside_mean(cost), before)
+    np.testing.assert_array_equal(cost, before)
+
+
+def test_outside_mean_sums_in_order_as_the_fused_pass_does(rng):
+    """float32, d = 0, 1, ... one after another: the same bits as a sequential float32 sum."""
+    cost = rng.random((40, 2, 50), dtype=np.float32)
+    got = ref_cost.outside_mean(cost)
+    for x in (0, 7, 38):
+        acc = np.zeros(2, np.float32)
+        for d in range(x + 1):
+            acc = acc + cost[d, :, x]
+        np.testing.assert_array_equal(got[x + 1, :, x], acc / np.float32(x + 1))
+
+
+@pytest.mark.parametrize("bad, says", [("max", "outside must be one of 'worst', 'mean', got 'max'"),
+                                       (None, "outside must be one of 'worst', 'mean', got None")])
+def test_outside_refuses_other_names(bad, says):
+    with pytest.raises(ValueError, match=says):
+        ref_cost.check_outside(bad)
+
+
+def test_outside_mean_refuses_what_is_not_a_volume():
+    with pytest.raises(ValueError, match=r"cost must be a \(D, H, W\) float ndarray, got \(3, 4\) float64"):
+        ref_cost.outside_mean(np.zeros((3, 4)))
+    with pytest.raises(ValueError, match=r"cost must be a \(D, H, W\) float ndarray, got \(2, 3, 4\) uint8"):
+        ref_cost.outside_mean(np.zeros((2, 3, 4), np.uint8))

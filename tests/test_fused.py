@@ -7,7 +7,7 @@ import stereo_edu as se
 from stereo_edu.checks import check_pair
 from stereo_edu.pipeline import BEST_CLASSICAL, select
 from stereo_edu.ref import fused
-from stereo_edu.ref.cost import INVALID, ad_census
+from stereo_edu.ref.cost import INVALID, ad_census, outside_mean
 from stereo_edu.ref.disparity import wta_both_views
 from stereo_edu.ref.sgm import sgm
 
@@ -86,6 +86,56 @@ def test_fused_select_equals_select_on_its_cost(rng, subpixel, lr):
         assert np.any(got != np.round(got))
     if lr["lr_check"]:
         assert np.isnan(got).any()
+
+
+@pytest.mark.parametrize("shape, max_disp", [((9, 14, 3), 5), ((7, 6), 6), ((6, 11, 3), 1)])
+def test_fused_cost_outside_the_image_is_the_mean_of_the_rest(rng, shape, max_disp):
+    left, right = _pair(rng, shape)
+    worst = fused.ad_census_8bit(left, right, max_disp, radius=1)
+    np.testing.assert_array_equal(fused.ad_census_8bit(left, right, max_disp, radius=1, outside="mean"),
+                                  outside_mean(worst))
+
+
+@pytest.mark.parametrize("subpixel, lr", [(None, False), ("equiangular", True)])
+def test_fused_select_with_the_mean_outside_equals_the_stages(rng, subpixel, lr):
+    """To the bit: the stages on :func:`outside_mean` of the fused pass's own cost."""
+    right = rng.integers(0, 256, (13, 21, 3), dtype=np.uint8)
+    left = np.roll(right, 4, axis=1)
+    sgm_params = dict(p1=0.1, p2=1.5, adaptive_p2=True)
+    got = fused.ad_census_sgm_select(left, right, 9, radius=1, subpixel=subpixel, lr_check=lr,
+                                     outside="mean", **sgm_params)
+    volume = outside_mean(fused.ad_census_8bit(left, right, 9, radius=1))
+    want = select(sgm(volume, check_pair(left, right)[0], **sgm_params), subpixel=subpixel or False,
+                  lr_check=lr)
+    np.testing.assert_array_equal(got, want)
+    worst = fused.ad_census_sgm_select(left, right, 9, radius=1, subpixel=subpixel, lr_check=lr, **sgm_params)
+    assert np.any((got != worst) & ~np.isnan(worst))          # the rule does change the border
+
+
+def test_match_outside_mean_carries_the_surface_to_the_left_border(rng):
+    """A pair shifted by 6 whose 16 leftmost right-image columns are flat: the left strip x < 6
+    has no match, and x < 22 no texture.  With the worst cost outside, the strip takes d <= x
+    and SGM drags the flat part after it; with the mean, the 6 of the textured part is carried
+    in across both.  Fused and staged agree to the bit either way."""
+    right = rng.integers(0, 256, (16, 40, 3), dtype=np.uint8)
+    right[:, :16] = 128
+    left = np.roll(right, 6, axis=1)
+    left[:, :6] = 128                                         # what the right camera does not see
+    kw = dict(cost="ad-census", method="sgm", cost_params=dict(radius=1))
+    maps = {o: se.match(left, right, 10, outside=o, **kw) for o in ("worst", "mean")}
+    for o, disp in maps.items():
+        np.testing.assert_array_equal(disp, se.match(left, right, 10, outside=o, fuse=False, **kw))
+    assert np.all(maps["mean"][:, :22] == 6)
+    assert np.all(maps["worst"][:, :6] <= np.arange(6)) and np.mean(maps["worst"][:, 6:22] == 6) < 0.5
+    np.testing.assert_array_equal(maps["mean"][:, 24:], maps["worst"][:, 24:])
+
+
+def test_match_refuses_outside_for_a_matcher_and_a_bad_name(rng):
+    left, right = _pair(rng, (6, 12, 3))
+    with pytest.raises(ValueError, match="computes its own cost volume, so outside does not apply"):
+        se.match(left, right, 4, method="opencv-sgbm", outside="mean")
+    with pytest.raises(ValueError, match="outside must be one of 'worst', 'mean', got 'zero'"):
+        se.match(left, right, 4, method="box", outside="zero")
 
 
 def test_match_takes_the_fused_pass_with_subpixel(rng, monkeypatch):

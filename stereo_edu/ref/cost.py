@@ -24,13 +24,18 @@ from .volume import feature_volume  # the deep pipeline's cost stage, the featur
 __all__ = ["COSTS", "AD_INVALID", "INVALID", "ZNCC_EPS", "AD_CENSUS_LAMBDAS", "ad", "tad_grad",
            "census_transform", "census", "zncc", "ad_census", "ad_census_scale", "feature_volume",
            "to_grey", "window_offsets", "census_words", "hamming_table", "rho", "ad_volume", "census_volume",
-           "ad_census_volume"]
+           "ad_census_volume", "OUTSIDE", "check_outside", "outside_mean"]
 
 #: Cost of AD where ``x - d < 0``: the largest AD of images in [0, 1].
 AD_INVALID = 1.0
 
 #: Cost of every cost of this module where ``x - d < 0``: the upper bound of its range [0, 1].
 INVALID = 1.0
+
+#: What a volume handed to aggregation holds where ``x - d < 0`` (``se.match(..., outside=)``):
+#: ``"worst"``, :data:`INVALID`, as every cost gives it; ``"mean"``, the mean of the pixel's
+#: hypotheses whose right pixel exists (:func:`outside_mean`).
+OUTSIDE = ("worst", "mean")
 
 #: A window whose grey variance (mean of squares minus squared mean) is at most this is flat
 #: for :func:`zncc`: a standard deviation under 0.0032, about 0.8 grey levels of an 8-bit image.
@@ -611,4 +616,69 @@ def _ad_census_compiled(left, right, max_disp, radius, lambda_census, lambda_ad,
 
 #: Every matching cost, by the name the registry, the CLI and the chapters use, in the order the
 #: book introduces them.
+def check_outside(outside) -> str:
+    """``outside`` if it is one of :data:`OUTSIDE`, else a ValueError that names them."""
+    if not isinstance(outside, str) or outside not in OUTSIDE:
+        raise ValueError(f"outside must be one of {', '.join(map(repr, OUTSIDE))}, got {outside!r}")
+    return outside
+
+
+def outside_mean(cost: np.ndarray) -> np.ndarray:
+    """The volume with each hypothesis that has no right pixel (x - d < 0) at the mean of the pixel's others.
+
+    Parameters
+    ----------
+    cost : (D, H, W) float ndarray
+        A matching cost, ``cost[d, y, x]`` for the right pixel ``(y, x - d)``.
+
+    Returns
+    -------
+    cost : (D, H, W) ndarray, the same dtype (a new array)
+        ``cost[d, y, x]`` for ``d > x`` replaced by the mean of ``cost[0 .. x, y, x]``, the
+        hypotheses of that pixel that do have a right pixel.
+
+    Notes
+    -----
+    Near the left border a pixel whose true disparity exceeds ``x`` has its match outside
+    the right image.  At :data:`INVALID`, the largest cost, those hypotheses never win, so
+    the pixel takes the best of the wrong ones, ``d <= x``, and aggregation carries that
+    into its neighbours; the left-right check often keeps the result, since the right view
+    agrees with a consistent mistake.  At the mean of the pixel's visible hypotheses they
+    are neither favoured nor ruled out: where a clear match exists (a cost well below the
+    mean) it still wins, elsewhere the neighbours decide.  SGM then carries the surface's
+    disparity in from the image; the pixel's right match does not exist, so the left-right
+    check drops it and filling gives it its neighbour's.  On the tuning part of the
+    classical search (``bench/tune_classical.py``) this took the best pipeline's errors in
+    that strip from about 100 % to about half (chapter 02, section 6).
+
+    The mean is summed in the volume's dtype one hypothesis after another, ``d = 0, 1, ...``,
+    as the fused pass (:mod:`stereo_edu.ref.fused`) sums it, so both give the same bits.
+
+    Examples
+    --------
+    >>> cost = np.ones((3, 1, 4), np.float32)
+    >>> cost[:, 0, 0] = [0.5, 1.0, 1.0]               # x = 0: only d = 0 is visible
+    >>> cost[:, 0, 1] = [0.2, 0.4, 1.0]               # x = 1: d = 0 and 1
+    >>> outside_mean(cost)[:, 0, :2]
+    array([[0.5, 0.2],
+           [0.5, 0.4],
+           [0.5, 0.3]], dtype=float32)
+    """
+    if not isinstance(cost, np.ndarray) or cost.ndim != 3 or cost.dtype.kind != "f":
+        raise ValueError(f"cost must be a (D, H, W) float ndarray, got {getattr(cost, 'shape', type(cost))} "
+                         f"{getattr(cost, 'dtype', '')}".rstrip())
+    out = cost.copy()
+    D, H, W = out.shape
+    n = min(W, D - 1)                       # the columns x < D - 1 have hypotheses d > x
+    if n <= 0:
+        return out
+    total = np.zeros((H, n), out.dtype)
+    for d in range(n):                      # column x gets d = 0 .. x, in that order
+        total[:, d:] += out[d, :, d:n]
+    mean = total / np.arange(1, n + 1, dtype=out.dtype)
+    for x in range(n):
+        out[x + 1:, :, x] = mean[:, x]
+    return out
+
+
 COSTS = {"ad": ad, "tad-grad": tad_grad, "census": census, "zncc": zncc, "ad-census": ad_census}

@@ -51,8 +51,9 @@ def eight_bit(image: np.ndarray) -> np.ndarray | None:
     return levels.astype(np.uint8)
 
 
-def _inputs(left, right, max_disp, radius, lambda_census, lambda_ad):
-    """Checked pair as (float32, uint8 levels) of each view, and the cost's tables."""
+def _inputs(left, right, max_disp, radius, lambda_census, lambda_ad, outside):
+    """Checked pair as (float32, uint8 levels) of each view, and the cost's tables and ``outside`` rule."""
+    outside = _cost.check_outside(outside)
     lambda_census = check_number("lambda_census", lambda_census, 0)
     lambda_ad = check_number("lambda_ad", lambda_ad, 0)
     raw = (left, right)
@@ -73,7 +74,7 @@ def _inputs(left, right, max_disp, radius, lambda_census, lambda_ad):
     rho_ad = (1 - np.exp(-np.arange(255 * C + 1) / (255.0 * C) / lambda_ad)).astype(np.float32)
     scale = np.float32(1 / ((1 - np.exp(-1 / lambda_census)) + (1 - np.exp(-1 / lambda_ad))))
     table = np.minimum((rho_census[:, None] + rho_ad) * scale, np.float32(1))   # as ad_census, in float32
-    return left, right, max_disp, (*words, *levels), (table, np.float32(_cost.INVALID))
+    return left, right, max_disp, (*words, *levels), (table, np.float32(_cost.INVALID), outside == "mean")
 
 
 #: The pass's scratch of path sums, kept for the next call of the same thread if at most this large.
@@ -104,10 +105,11 @@ def _need_numba() -> None:
 
 
 def ad_census_8bit(left, right, max_disp: int, *, radius: int = 3, lambda_census: float = 0.3,
-                   lambda_ad: float = 0.1) -> np.ndarray:
+                   lambda_ad: float = 0.1, outside: str = "worst") -> np.ndarray:
     """The AD-Census volume as :func:`ad_census_sgm` computes it, by table (8-bit images only).
 
-    Same parameters and result as :func:`stereo_edu.ref.cost.ad_census`, to float32 rounding.
+    Same parameters and result as :func:`stereo_edu.ref.cost.ad_census`, to float32 rounding;
+    with ``outside="mean"``, as :func:`stereo_edu.ref.cost.outside_mean` of it.
 
     Examples
     --------
@@ -121,7 +123,8 @@ def ad_census_8bit(left, right, max_disp: int, *, radius: int = 3, lambda_census
     _need_numba()
     from ._compiled.fused import ad_census_volume
 
-    left, right, max_disp, inputs, tables = _inputs(left, right, max_disp, radius, lambda_census, lambda_ad)
+    left, right, max_disp, inputs, tables = _inputs(left, right, max_disp, radius, lambda_census, lambda_ad,
+                                                    outside)
     H, W, _ = left.shape
     out = np.empty((max_disp, H, W), np.float32)
     ad_census_volume(*inputs, *tables, out)
@@ -130,7 +133,7 @@ def ad_census_8bit(left, right, max_disp: int, *, radius: int = 3, lambda_census
 
 def ad_census_sgm(left, right, max_disp: int, *, radius: int = 3, lambda_census: float = 0.3,
                   lambda_ad: float = 0.1, p1: float = _sgm.DEFAULT_P1, p2: float = _sgm.DEFAULT_P2, paths=8,
-                  adaptive_p2: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                  adaptive_p2: bool = False, outside: str = "worst") -> tuple[np.ndarray, np.ndarray]:
     """Winner-take-all disparities of both views after AD-Census and SGM, in one compiled pass.
 
     Parameters
@@ -141,6 +144,9 @@ def ad_census_sgm(left, right, max_disp: int, *, radius: int = 3, lambda_census:
         Disparities ``0 .. max_disp - 1``.
     radius, lambda_census, lambda_ad
         The cost's, as in :func:`stereo_edu.ref.cost.ad_census`.
+    outside : {"worst", "mean"}
+        The cost where ``x - d < 0``: :data:`~stereo_edu.ref.cost.INVALID`, or the mean of the
+        pixel's other hypotheses (:func:`stereo_edu.ref.cost.outside_mean`).
     p1, p2, paths, adaptive_p2
         SGM's, as in :func:`stereo_edu.ref.sgm.sgm`.
 
@@ -160,14 +166,15 @@ def ad_census_sgm(left, right, max_disp: int, *, radius: int = 3, lambda_census:
     (np.float32(3.0), np.float32(3.0))
     """
     disp_left, disp_right, _ = _sgm_wta(left, right, max_disp, None, radius, lambda_census, lambda_ad,
-                                        p1, p2, paths, adaptive_p2)
+                                        p1, p2, paths, adaptive_p2, outside)
     return disp_left, disp_right
 
 
 def ad_census_sgm_select(left, right, max_disp: int, *, subpixel: bool | str | None = False,
                          lr_check: bool = False, lr_threshold: float = 1.0, radius: int = 3,
                          lambda_census: float = 0.3, lambda_ad: float = 0.1, p1: float = _sgm.DEFAULT_P1,
-                         p2: float = _sgm.DEFAULT_P2, paths=8, adaptive_p2: bool = False) -> np.ndarray:
+                         p2: float = _sgm.DEFAULT_P2, paths=8, adaptive_p2: bool = False,
+                         outside: str = "worst") -> np.ndarray:
     """The left view's disparity after AD-Census, SGM and the selection of ``stereo_edu.select``.
 
     Winner-take-all, then the left-right check on the integer winners of both views (with
@@ -190,19 +197,21 @@ def ad_census_sgm_select(left, right, max_disp: int, *, subpixel: bool | str | N
     fit = None if subpixel is None else subpixel_fit(subpixel)
     lr_check = check_bool("lr_check", lr_check)
     disp, disp_right, offset = _sgm_wta(left, right, max_disp, fit, radius, lambda_census, lambda_ad,
-                                        p1, p2, paths, adaptive_p2)
+                                        p1, p2, paths, adaptive_p2, outside)
     if lr_check:
         disp = lr_check_maps(disp, disp_right, threshold=lr_threshold)
     return disp + offset if fit else disp
 
 
-def _sgm_wta(left, right, max_disp, fit, radius, lambda_census, lambda_ad, p1, p2, paths, adaptive_p2):
+def _sgm_wta(left, right, max_disp, fit, radius, lambda_census, lambda_ad, p1, p2, paths, adaptive_p2,
+             outside):
     """Both views' winners and the left one's subpixel offsets (zeros without ``fit``), checked inputs."""
     _need_numba()
     from ._compiled.fused import FITS, sgm_wta
     from ._compiled.sgm import ORDER
 
-    left, right, max_disp, inputs, tables = _inputs(left, right, max_disp, radius, lambda_census, lambda_ad)
+    left, right, max_disp, inputs, tables = _inputs(left, right, max_disp, radius, lambda_census, lambda_ad,
+                                                    outside)
     H, W, _ = left.shape
     p1 = check_number("p1", p1, 0.0, lo_open=False)
     p2 = check_number("p2", p2, p1, lo_open=False)

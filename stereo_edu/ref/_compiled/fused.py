@@ -43,8 +43,9 @@ def _row_inputs(words, image, y, wt, it, reverse):
 
 
 @_jit
-def _cost_row(wl, wr, il, ir, table, invalid, hamming, total, out):
-    """``out[x, d]`` (W, D): AD-Census of one row, ``invalid`` where ``x < d``.
+def _cost_row(wl, wr, il, ir, table, invalid, mean_outside, hamming, total, out):
+    """``out[x, d]`` (W, D): AD-Census of one row, ``invalid`` where ``x < d`` (with ``mean_outside``,
+    the mean of ``out[x, 0 .. x]`` there, summed in that order: :func:`stereo_edu.ref.cost.outside_mean`).
 
     ``wl`` (n_words, W) and ``il`` (C, W) hold the left row, ``wr`` and ``ir`` the right one
     reversed (:func:`_row_inputs`); the Hamming distance ``h`` and the AD sum ``s = sum_c |l - r|``
@@ -75,8 +76,14 @@ def _cost_row(wl, wr, il, ir, table, invalid, hamming, total, out):
                 total[d] = abs(a - ir[0, start + np.uint64(d)])
         for d in range(n):
             out[x, d] = flat[np.int32(hamming[d]) * stride + np.int32(total[d])]
+        fill = invalid
+        if mean_outside and n < D:
+            acc = np.float32(0)
+            for d in range(n):
+                acc += out[x, d]
+            fill = acc / np.float32(n)
         for d in range(n, D):
-            out[x, d] = invalid
+            out[x, d] = fill
 
 
 #: The loops below index whole 2-D arrays, never slices: taking a view is cheap, but its reference
@@ -200,8 +207,8 @@ def _wta_row(acc, other, scale, y, s, best_r, arg_r, disp_l, disp_r, offset, fit
 
 
 @_jit
-def _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, grey, adaptive, backward, i0, i1,
-          rows, m, store, scale, disp_l, disp_r, offset, fit):
+def _pass(words_l, words_r, image_l, image_r, table, invalid, mean_outside, use, p1, p2, grey, adaptive,
+          backward, i0, i1, rows, m, store, scale, disp_l, disp_r, offset, fit):
     """Steps ``i0 .. i1 - 1`` of a pass (step i at row ``i``, or ``H - 1 - i`` for the backward one):
     the sum of four paths' L_r, ORDER[0:4] top down or ORDER[4:8] bottom up.
 
@@ -227,7 +234,7 @@ def _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, grey,
         y = H - 1 - i if backward else i
         _row_inputs(words_l, image_l, y, wl, il, False)
         _row_inputs(words_r, image_r, y, wr, ir, True)
-        _cost_row(wl, wr, il, ir, table, invalid, hamming, total, cost)
+        _cost_row(wl, wr, il, ir, table, invalid, mean_outside, hamming, total, cost)
         for j in range(4):
             if use[k0 + j]:
                 p2_row(grey, y, k0 + j, p1, p2, adaptive, p2rows[j])
@@ -250,8 +257,8 @@ def _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, grey,
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def sgm_wta(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, grey, adaptive, scale, store,
-            fit):
+def sgm_wta(words_l, words_r, image_l, image_r, table, invalid, mean_outside, use, p1, p2, grey, adaptive,
+            scale, store, fit):
     """Winner-take-all disparities of both views, (H, W) float32 each, of ``scale * sum_r L_r``, and
     the subpixel offsets of the left view's by ``fit`` ((H, W) float32; :data:`FITS`, 0: zeros).
 
@@ -271,13 +278,13 @@ def sgm_wta(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, gre
     for part in range(2):
         for h in numba.prange(2):
             i0, i1 = (0, middle[h]) if part == 0 else (middle[h], H)
-            _pass(words_l, words_r, image_l, image_r, table, invalid, use, p1, p2, grey, adaptive, h == 1,
-                  i0, i1, rows[h], m[h], store, scale, disp_l, disp_r, offset, fit)
+            _pass(words_l, words_r, image_l, image_r, table, invalid, mean_outside, use, p1, p2, grey,
+                  adaptive, h == 1, i0, i1, rows[h], m[h], store, scale, disp_l, disp_r, offset, fit)
     return disp_l, disp_r, offset
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def ad_census_volume(words_l, words_r, image_l, image_r, table, invalid, out):
+def ad_census_volume(words_l, words_r, image_l, image_r, table, invalid, mean_outside, out):
     """The cost :func:`sgm_wta` computes, written into a (D, H, W) ``out``: the tests' reference."""
     D, H, W = out.shape
     n_words, C = words_l.shape[2], image_l.shape[2]
@@ -288,7 +295,7 @@ def ad_census_volume(words_l, words_r, image_l, image_r, table, invalid, out):
         cost = np.empty((W, D), np.float32)
         _row_inputs(words_l, image_l, y, wl, il, False)
         _row_inputs(words_r, image_r, y, wr, ir, True)
-        _cost_row(wl, wr, il, ir, table, invalid, hamming, total, cost)
+        _cost_row(wl, wr, il, ir, table, invalid, mean_outside, hamming, total, cost)
         for d in range(D):
             for x in range(W):
                 out[d, y, x] = cost[x, d]
