@@ -107,7 +107,7 @@ def pipeline_stages(s, rep: int) -> list[tuple[str, float]]:
     left, _ = check_pair(s.left, s.right)
     select = dict(cost_params, p1=p["p1"], p2=p["p2"], adaptive_p2=p["adaptive_p2"],
                   subpixel=p.get("subpixel", False), lr_check=p["lr_check"],
-                  lr_threshold=p.get("lr_threshold", 1.0))
+                  lr_threshold=p.get("lr_threshold", 1.0), outside=p.get("outside", "worst"))
     checked = fused.ad_census_sgm_select(s.left, s.right, s.max_disp, **select)
     speckled = ref_disp.remove_speckles(checked, max_size=p["speckles"]) if p["speckles"] else checked
     filled = fill_holes(speckled)

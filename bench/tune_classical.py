@@ -11,10 +11,10 @@ beats SGBM.
 
 1. **the search**: seeded random settings of AD-Census + SGM (the fused pass) and of
    AD-Census + cross + SGM (Mei et al.'s chain, ``cross-sgm``) with their refinements (P1, P2
-   and its adaptation, census window, the AD/census balance, the crosses' tau and arm,
-   subpixel fit, left-right tolerance, speckle size, median window), and other aggregations
-   (cross, guided, bilateral) with fixed refinements; each run by ``se.match`` as a user
-   would, on the tuning part.
+   and its adaptation, census window, the AD/census balance, the crosses' tau and arm, the
+   cost outside the image, subpixel fit, left-right tolerance, speckle size, median window),
+   and other aggregations (cross, guided, bilateral) with fixed refinements; each run by
+   ``se.match`` as a user would, on the tuning part.
 2. **the choices**: ``best-classical``, of the settings within the speed target (:func:`fast`)
    the one with the lowest mean ratio, refined by coordinate sweeps (one option changed at a
    time, ``--sweeps``) that stay within it; ``best-classical:accurate``, the lowest mean ratio of everything
@@ -83,7 +83,8 @@ def load_pool(pool: Path, seed: int) -> dict[str, dict[str, list]]:
 
 
 def _refinements(rng: np.random.Generator) -> dict:
-    return {"subpixel": str(rng.choice(["parabola", "equiangular"])),
+    return {"outside": str(rng.choice(["worst", "mean"])),
+            "subpixel": str(rng.choice(["parabola", "equiangular"])),
             "lr_threshold": float(rng.choice([1.0, 2.0, 3.0])),
             "speckles": int(rng.choice([0, 50, 100, 200, 400])),
             "median_radius": int(rng.choice([5, 9, 13])), **DENSE}
@@ -102,8 +103,17 @@ def _cost_params(rng: np.random.Generator) -> dict:
 
 #: The first trial: ``best-classical`` as it was before this search, tuned by hand on Motorcycle.
 MOTORCYCLE = {"cost": "ad-census", "method": "sgm",
-              "params": {"p1": 0.2, "p2": 10.0, "adaptive_p2": True, "lr_check": True, "speckles": 100,
-                         "fill": True}}
+              "params": {"p1": 0.2, "p2": 10.0, "adaptive_p2": True, "outside": "worst", "lr_check": True,
+                         "speckles": 100, "fill": True}}
+
+
+#: The second: the default that the first run of this search chose (before ``outside`` was an option),
+#: so that the search starts from it and can only improve on it.
+FIRST_SEARCH = {"cost": "ad-census", "method": "sgm",
+                "cost_params": {"radius": 3, "lambda_census": 0.15, "lambda_ad": 0.5},
+                "params": {"p1": 0.819, "p2": 7.8312, "adaptive_p2": True, "outside": "worst",
+                           "subpixel": "equiangular", "lr_threshold": 2.0, "speckles": 100,
+                           "median_radius": 9, "lr_check": True, "fill": True}}
 
 
 def trial(rng: np.random.Generator, method: str) -> dict:
@@ -160,6 +170,7 @@ def mean_ratio(row: dict) -> float:
 CHOICES = {
     ("cost_params", "radius"): [2, 3, 4, 5], ("cost_params", "lambda_census"): [0.15, 0.3, 0.6, 1.2],
     ("cost_params", "lambda_ad"): [0.05, 0.1, 0.2, 0.5, 1.0, 2.0], ("params", "adaptive_p2"): [False, True],
+    ("params", "outside"): ["worst", "mean"],
     ("params", "subpixel"): ["parabola", "equiangular"], ("params", "lr_threshold"): [1.0, 2.0, 3.0],
     ("params", "speckles"): [0, 50, 100, 200, 400, 800], ("params", "median_radius"): [5, 9, 13],
     ("params", "tau"): [round(t / 255, 5) for t in (10, 20, 30)], ("params", "arm"): [9, 17, 25],
@@ -167,8 +178,9 @@ CHOICES = {
 
 
 def neighbours(setting: dict) -> list[dict]:
-    """The settings one option away from ``setting``: each other value of :data:`CHOICES` it has, and
-    P1 and P2 halved and doubled (P2 kept >= P1)."""
+    """The settings one option away from ``setting``: each other value of :data:`CHOICES` it has (an
+    option it leaves out keeps its default and is not swept), and P1 and P2 halved and doubled (P2
+    kept >= P1)."""
     out = []
     for (part, key), values in CHOICES.items():
         if key in setting.get(part, {}):
@@ -216,8 +228,9 @@ def sweep(row: dict, pool: dict, base: dict, objective, sweeps: int, rows: list,
 
 
 def alternatives() -> list[dict]:
-    """Other aggregations with the refinements, for ``best-classical:accurate``."""
-    refine = {"subpixel": "equiangular", "speckles": 100, **DENSE}
+    """Other aggregations with the refinements, for ``best-classical:accurate`` (the cost outside the
+    image at the mean, which takes the SGM default's error down on every dataset of the tuning part)."""
+    refine = {"outside": "mean", "subpixel": "equiangular", "speckles": 100, **DENSE}
     return [
         {"cost": "ad-census", "method": "cross", "cost_params": {}, "params": dict(refine)},
         {"cost": "ad-census", "method": "guided", "cost_params": {}, "params": dict(refine)},
@@ -249,7 +262,7 @@ def main() -> None:
           {d: round(v[DATASETS[d][1]], 2) for d, v in base.items()}, flush=True)
 
     rng = np.random.default_rng(args.seed)
-    settings = [MOTORCYCLE] + [trial(rng, "sgm") for _ in range(args.trials)]
+    settings = [MOTORCYCLE, FIRST_SEARCH] + [trial(rng, "sgm") for _ in range(args.trials)]
     settings += [trial(rng, "cross-sgm") for _ in range(args.cross_trials)]
     rows = [evaluate_row(setting, pool, base, f"trial {i}") for i, setting in enumerate(settings)]
     if not args.skip_alternatives:

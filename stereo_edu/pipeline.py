@@ -41,34 +41,30 @@ for _name, _fn in ref_aggregate.METHODS.items():
 #: ``python bench/tune_classical.py`` on the training pool ``../shared/real-train`` (ETH3D,
 #: Middlebury 2014, KITTI), never on the evaluation pairs; ``data/presets/tune_classical.json``
 #: holds that search, its split and its held-back scores (chapter 02 reads them).
+_DEFAULT = {
+    "cost": "ad-census", "method": "sgm",
+    "cost_params": {"radius": 3, "lambda_census": 0.15, "lambda_ad": 0.5},
+    "params": {"p1": 0.819, "p2": 7.8312, "adaptive_p2": True, "outside": "mean", "subpixel": "equiangular",
+               "lr_threshold": 1.0, "speckles": 100, "median_radius": 9, "lr_check": True, "fill": True},
+}
 PRESETS = {
-    "best-classical": {
-        "cost": "ad-census", "method": "sgm",
-        "cost_params": {"radius": 3, "lambda_census": 0.15, "lambda_ad": 0.5},
-        "params": {"p1": 0.819, "p2": 7.8312, "adaptive_p2": True, "subpixel": "equiangular",
-                   "lr_threshold": 2.0, "speckles": 100, "median_radius": 9, "lr_check": True,
-                   "fill": True},
-    },
-    "best-classical:accurate": {
-        "cost": "ad-census", "method": "cross-sgm",
-        "cost_params": {"radius": 3, "lambda_census": 0.3, "lambda_ad": 1.0},
-        "params": {"tau": 0.07843, "arm": 25, "p1": 0.4327, "p2": 13.1893, "adaptive_p2": True,
-                   "subpixel": "parabola", "lr_threshold": 3.0, "speckles": 400, "median_radius": 9,
-                   "lr_check": True, "fill": True},
-    },
+    "best-classical": _DEFAULT,
+    # At any speed, no setting the search scored had a lower mean ratio than the default's: the
+    # slower families (cross + SGM, cross, guided, bilateral) trail it, so the choice is the same.
+    "best-classical:accurate": _DEFAULT,
     "best-classical:eth3d": {
         "cost": "ad-census", "method": "cross-sgm",
-        "cost_params": {"radius": 3, "lambda_census": 0.3, "lambda_ad": 1.0},
-        "params": {"tau": 0.07843, "arm": 25, "p1": 0.4327, "p2": 13.1893, "adaptive_p2": False,
-                   "subpixel": "parabola", "lr_threshold": 3.0, "speckles": 400, "median_radius": 9,
-                   "lr_check": True, "fill": True},
+        "cost_params": {"radius": 2, "lambda_census": 0.6, "lambda_ad": 1.0},
+        "params": {"tau": 0.11765, "arm": 25, "p1": 0.2124, "p2": 2.2154, "adaptive_p2": False,
+                   "outside": "mean", "subpixel": "parabola", "lr_threshold": 3.0, "speckles": 400,
+                   "median_radius": 5, "lr_check": True, "fill": True},
     },
     "best-classical:middlebury": {
-        "cost": "ad-census", "method": "cross-sgm",
-        "cost_params": {"radius": 4, "lambda_census": 0.15, "lambda_ad": 1.0},
-        "params": {"tau": 0.03922, "arm": 17, "p1": 0.0775, "p2": 0.2097, "adaptive_p2": True,
-                   "subpixel": "equiangular", "lr_threshold": 1.0, "speckles": 100, "median_radius": 9,
-                   "lr_check": True, "fill": True},
+        **_DEFAULT, "params": {**_DEFAULT["params"], "p1": 0.4095},
+    },
+    "best-classical:kitti": {
+        **_DEFAULT, "cost_params": {**_DEFAULT["cost_params"], "lambda_census": 0.6},
+        "params": {**_DEFAULT["params"], "lr_threshold": 2.0, "speckles": 200},
     },
 }
 #: The robust default: ``se.match(..., method="best-classical")``.
@@ -150,7 +146,10 @@ def cost_volume(left, right, max_disp: int, *, cost: str = "ad", outside: str = 
     outside = ref_cost.check_outside(outside)
     left, right = check_pair(left, right)
     volume = fn(left, right, max_disp, **params)
-    return ref_cost.outside_mean(volume) if outside == "mean" else volume
+    if outside == "mean":           # the library's costs return a new volume; a registered one might not
+        own = fn in ref_cost.COSTS.values()
+        volume = (ref_cost.outside_mean_inplace if own else ref_cost.outside_mean)(volume)
+    return volume
 
 
 def aggregate(cost, left, right=None, *, method: str = "box", **params) -> np.ndarray:

@@ -3,6 +3,7 @@ import pytest
 
 import stereo_edu as se
 from stereo_edu.ref.cost import AD_INVALID, ad
+from stereo_edu.ref.cost import outside_mean as ref_outside_mean
 from stereo_edu.ref.disparity import wta
 from stereo_edu.registry import get_matcher
 
@@ -180,3 +181,23 @@ def test_matcher_lr_check_keeps_a_clean_shift_and_is_refused_where_it_runs_alrea
         se.match(left, right, 8, method="best-classical", lr_check=True)
     with pytest.raises(ValueError, match="so subpixel does not apply .lr_check, speckles and fill do"):
         se.match(left, right, 8, method="box-matcher", subpixel=True)
+
+
+@pytest.mark.parametrize("cost", ["ad", "census", "ad-census"])
+def test_cost_volume_outside_mean_is_outside_mean_of_the_cost(rng, cost):
+    left, right = rng.random((6, 20, 3)), rng.random((6, 20, 3))
+    worst = se.cost_volume(left, right, 9, cost=cost)
+    np.testing.assert_array_equal(se.cost_volume(left, right, 9, cost=cost, outside="mean"),
+                                  ref_outside_mean(worst))
+
+
+def test_cost_volume_outside_mean_leaves_a_registered_costs_array_alone(rng, monkeypatch):
+    """A cost someone registers may hand back an array it keeps: the rule fills a copy of it."""
+    from stereo_edu import registry
+
+    kept = rng.random((4, 5, 8)).astype(np.float32)
+    before = kept.copy()
+    monkeypatch.setitem(registry._COSTS, "kept", lambda left, right, max_disp: kept)
+    got = se.cost_volume(np.zeros((5, 8)), np.zeros((5, 8)), 4, cost="kept", outside="mean")
+    np.testing.assert_array_equal(kept, before)
+    np.testing.assert_array_equal(got, ref_outside_mean(before))

@@ -179,13 +179,13 @@ def test_census_windows_do_not_fall_as_the_range_grows(moto):
 
 
 def test_the_learned_windows_take_the_place_of_sgm_in_the_best_pipeline(moto):
-    """On Motorcycle (never trained on): after the learned windows of the census cost,
-    the refinements of BEST_CLASSICAL (left-right check, speckles, filling) beat the preset itself, and
-    SGM on the same cost in the same pipeline."""
+    """On Motorcycle (never trained on): after the learned windows of the census cost, the
+    refinements of best-learned (left-right check, speckles, filling) beat SGM on the same cost in the
+    same pipeline.  (They no longer beat ``best-classical``, 6.1 against 5.8 % bad-2, since its
+    search gave it ``outside="mean"``.)"""
     pipeline = BEST_LEARNED["params"]
     learned = _bad2(moto, method="census+two-stream", **pipeline)
-    assert learned < _bad2(moto, method="best-classical") - 1
-    assert learned < _bad2(moto, method="sgm", cost="census", **pipeline)
+    assert learned < _bad2(moto, method="sgm", cost="census", **pipeline) - 0.5
 
 
 def test_ad_census_windows_beat_the_box_and_sgm_on_the_same_cost(moto):

@@ -52,7 +52,7 @@ def test_the_default_is_searched_within_the_speed_target(tune):
 
 def test_neighbours_change_one_option(tune):
     setting = {"cost": "ad-census", "method": "sgm", "cost_params": {"radius": 3},
-               "params": {"p1": 0.1, "p2": 0.15, "speckles": 100, "fill": True}}
+               "params": {"p1": 0.1, "p2": 0.15, "speckles": 100, "outside": "worst", "fill": True}}
     out = tune.neighbours(setting)
     for other in out:
         changed = [(part, k) for part in ("cost_params", "params") for k in setting[part]
@@ -62,6 +62,7 @@ def test_neighbours_change_one_option(tune):
     p = [(o["params"]["p1"], o["params"]["p2"]) for o in out if o["params"]["speckles"] == 100]
     assert (0.05, 0.15) in p and (0.1, 0.3) in p and (0.1, 0.075) not in p     # P2 stays >= P1
     assert (0.2, 0.15) not in p
+    assert [o["params"]["outside"] for o in out].count("mean") == 1
 
 
 def _pool(root: Path, rng) -> Path:
@@ -106,6 +107,7 @@ def test_a_whole_search_on_a_small_pool(tune, tmp_path, rng, monkeypatch, capsys
     assert result["split"]["eth3d"]["held"] and result["split"]["kitti"]["held"] == ["kitti2015/000001_10"] \
         or result["split"]["kitti"]["held"] == ["kitti2015/000002_10"]
     assert result["trials"][0]["setting"] == tune.MOTORCYCLE
+    assert result["trials"][1]["setting"] == tune.FIRST_SEARCH          # the search starts from it
     chosen = result["chosen"]
     assert {"best-classical", "best-classical:accurate"} <= set(chosen)
     assert tune.fast(chosen["best-classical"]["setting"])

@@ -24,7 +24,7 @@ from .volume import feature_volume  # the deep pipeline's cost stage, the featur
 __all__ = ["COSTS", "AD_INVALID", "INVALID", "ZNCC_EPS", "AD_CENSUS_LAMBDAS", "ad", "tad_grad",
            "census_transform", "census", "zncc", "ad_census", "ad_census_scale", "feature_volume",
            "to_grey", "window_offsets", "census_words", "hamming_table", "rho", "ad_volume", "census_volume",
-           "ad_census_volume", "OUTSIDE", "check_outside", "outside_mean"]
+           "ad_census_volume", "OUTSIDE", "check_outside", "outside_mean", "outside_mean_inplace"]
 
 #: Cost of AD where ``x - d < 0``: the largest AD of images in [0, 1].
 AD_INVALID = 1.0
@@ -667,7 +667,12 @@ def outside_mean(cost: np.ndarray) -> np.ndarray:
     if not isinstance(cost, np.ndarray) or cost.ndim != 3 or cost.dtype.kind != "f":
         raise ValueError(f"cost must be a (D, H, W) float ndarray, got {getattr(cost, 'shape', type(cost))} "
                          f"{getattr(cost, 'dtype', '')}".rstrip())
-    out = cost.copy()
+    return outside_mean_inplace(cost.copy())
+
+
+def outside_mean_inplace(out: np.ndarray) -> np.ndarray:
+    """:func:`outside_mean` written into the (D, H, W) float volume ``out`` itself (no second volume):
+    for a volume just made, such as the one ``se.cost_volume`` returns."""
     D, H, W = out.shape
     n = min(W, D - 1)                       # the columns x < D - 1 have hypotheses d > x
     if n <= 0:

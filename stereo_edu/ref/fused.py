@@ -153,8 +153,9 @@ def ad_census_sgm(left, right, max_disp: int, *, radius: int = 3, lambda_census:
     Returns
     -------
     disp_left, disp_right : (H, W) float32 ndarray
-        ``wta_both_views(sgm(ad_census(left, right, ...), left, ...))``: integer
-        disparities of the left and of the right view (ties to the smaller d).
+        ``wta_both_views(sgm(ad_census(left, right, ...), left, ...))`` (with ``outside="mean"``,
+        of :func:`~stereo_edu.ref.cost.outside_mean` of the cost): integer disparities of the left
+        and of the right view (ties to the smaller d).
 
     Examples
     --------
