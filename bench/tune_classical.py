@@ -23,7 +23,7 @@ beats SGBM.
 
 Then every choice is scored on the held-back part beside SGBM + fill, with its time as a
 ratio to SGBM + fill's.  ``--json`` writes all of it (refused if the file exists); the presets
-of :mod:`stereo_edu.pipeline` are the ones it chose (``tests/test_presets.py`` holds them equal).
+of :mod:`stereo_edu.pipeline` are the ones it chose (``tests/test_tune_classical.py`` holds them equal).
 """
 
 from __future__ import annotations

@@ -647,9 +647,9 @@ def outside_mean(cost: np.ndarray) -> np.ndarray:
     are neither favoured nor ruled out: where a clear match exists (a cost well below the
     mean) it still wins, elsewhere the neighbours decide.  SGM then carries the surface's
     disparity in from the image; the pixel's right match does not exist, so the left-right
-    check drops it and filling gives it its neighbour's.  On the tuning part of the
-    classical search (``bench/tune_classical.py``) this took the best pipeline's errors in
-    that strip from about 100 % to about half (chapter 02, section 6).
+    check drops it and filling gives it its neighbour's.  On Motorcycle the best pipeline's errors
+    in that strip fall from 92 to 1 % this way, and its bad-2 from 9.4 to 5.8 % (chapter 02,
+    section 6, which draws both maps).
 
     The mean is summed in the volume's dtype one hypothesis after another, ``d = 0, 1, ...``,
     as the fused pass (:mod:`stereo_edu.ref.fused`) sums it, so both give the same bits.
