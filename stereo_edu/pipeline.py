@@ -147,8 +147,7 @@ def cost_volume(left, right, max_disp: int, *, cost: str = "ad", outside: str = 
     left, right = check_pair(left, right)
     volume = fn(left, right, max_disp, **params)
     if outside == "mean":           # the library's costs return a new volume; a registered one might not
-        own = fn in ref_cost.COSTS.values()
-        volume = (ref_cost.outside_mean_inplace if own else ref_cost.outside_mean)(volume)
+        volume = ref_cost.outside_mean(volume, inplace=fn in ref_cost.COSTS.values())
     return volume
 
 

@@ -398,3 +398,12 @@ def test_outside_mean_refuses_what_is_not_a_volume():
         ref_cost.outside_mean(np.zeros((3, 4)))
     with pytest.raises(ValueError, match=r"cost must be a \(D, H, W\) float ndarray, got \(2, 3, 4\) uint8"):
         ref_cost.outside_mean(np.zeros((2, 3, 4), np.uint8))
+
+
+def test_outside_mean_inplace_writes_into_the_volume_itself(rng):
+    cost = rng.random((5, 3, 7)).astype(np.float32)
+    want = ref_cost.outside_mean(cost)
+    assert ref_cost.outside_mean(cost, inplace=True) is cost
+    np.testing.assert_array_equal(cost, want)
+    with pytest.raises(ValueError, match="inplace must be True or False, got 'yes'"):
+        ref_cost.outside_mean(cost, inplace="yes")

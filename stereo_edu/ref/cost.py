@@ -17,14 +17,14 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ..checks import as_image, check_max_disp, check_number, check_pair, check_radius
+from ..checks import as_image, check_bool, check_max_disp, check_number, check_pair, check_radius
 from .impl import resolve
 from .volume import feature_volume  # the deep pipeline's cost stage, the feature volume
 
 __all__ = ["COSTS", "AD_INVALID", "INVALID", "ZNCC_EPS", "AD_CENSUS_LAMBDAS", "ad", "tad_grad",
            "census_transform", "census", "zncc", "ad_census", "ad_census_scale", "feature_volume",
            "to_grey", "window_offsets", "census_words", "hamming_table", "rho", "ad_volume", "census_volume",
-           "ad_census_volume", "OUTSIDE", "check_outside", "outside_mean", "outside_mean_inplace"]
+           "ad_census_volume", "OUTSIDE", "check_outside", "outside_mean"]
 
 #: Cost of AD where ``x - d < 0``: the largest AD of images in [0, 1].
 AD_INVALID = 1.0
@@ -614,8 +614,6 @@ def _ad_census_compiled(left, right, max_disp, radius, lambda_census, lambda_ad,
 
 
 
-#: Every matching cost, by the name the registry, the CLI and the chapters use, in the order the
-#: book introduces them.
 def check_outside(outside) -> str:
     """``outside`` if it is one of :data:`OUTSIDE`, else a ValueError that names them."""
     if not isinstance(outside, str) or outside not in OUTSIDE:
@@ -623,17 +621,20 @@ def check_outside(outside) -> str:
     return outside
 
 
-def outside_mean(cost: np.ndarray) -> np.ndarray:
+def outside_mean(cost: np.ndarray, *, inplace: bool = False) -> np.ndarray:
     """The volume with each hypothesis that has no right pixel (x - d < 0) at the mean of the pixel's others.
 
     Parameters
     ----------
     cost : (D, H, W) float ndarray
         A matching cost, ``cost[d, y, x]`` for the right pixel ``(y, x - d)``.
+    inplace : bool
+        Write into ``cost`` itself instead of a copy (no second volume): for a volume just
+        made, as ``se.cost_volume`` does with the library's own costs.
 
     Returns
     -------
-    cost : (D, H, W) ndarray, the same dtype (a new array)
+    cost : (D, H, W) ndarray, the same dtype (a new array, or ``cost`` with ``inplace``)
         ``cost[d, y, x]`` for ``d > x`` replaced by the mean of ``cost[0 .. x, y, x]``, the
         hypotheses of that pixel that do have a right pixel.
 
@@ -667,12 +668,7 @@ def outside_mean(cost: np.ndarray) -> np.ndarray:
     if not isinstance(cost, np.ndarray) or cost.ndim != 3 or cost.dtype.kind != "f":
         raise ValueError(f"cost must be a (D, H, W) float ndarray, got {getattr(cost, 'shape', type(cost))} "
                          f"{getattr(cost, 'dtype', '')}".rstrip())
-    return outside_mean_inplace(cost.copy())
-
-
-def outside_mean_inplace(out: np.ndarray) -> np.ndarray:
-    """:func:`outside_mean` written into the (D, H, W) float volume ``out`` itself (no second volume):
-    for a volume just made, such as the one ``se.cost_volume`` returns."""
+    out = cost if check_bool("inplace", inplace) else cost.copy()
     D, H, W = out.shape
     n = min(W, D - 1)                       # the columns x < D - 1 have hypotheses d > x
     if n <= 0:
@@ -686,4 +682,6 @@ def outside_mean_inplace(out: np.ndarray) -> np.ndarray:
     return out
 
 
+#: Every matching cost, by the name the registry, the CLI and the chapters use, in the order the
+#: book introduces them.
 COSTS = {"ad": ad, "tad-grad": tad_grad, "census": census, "zncc": zncc, "ad-census": ad_census}
