@@ -169,6 +169,7 @@ def _match_options(args) -> dict:
 
 #: The cost each matcher computes for itself (the others: "learned").
 _MATCHER_COSTS = {"census+two-stream": "census", "ad-census+two-stream": "ad-census",
+                  "sgm+two-stream": "ad-census+sgm",
                   "best-learned": "census", "opencv-sgbm": "opencv",
                   **{name: preset["cost"] for name, preset in PRESETS.items()}}
 
@@ -493,20 +494,23 @@ def _add_train_parser(sub) -> None:
     t.add_argument("--fusion", choices=("max", "sum"),
                    help="two-stream fusion: max (default, Eq. (5) as written) or sum (guidance-weighted)")
     t.add_argument("--cost", help="learned (default: the paper's network), or census / ad-census / ad: "
-                                  "the aggregation "
-                                  "alone on a classical cost volume")
+                                  "the aggregation alone on a classical cost volume, or ad-census+sgm: "
+                                  "on the best classical pipeline's SGM volume")
     t.add_argument("--proposal-stream", choices=("paper", "windows"),
                    help="two-stream proposals: paper (default, Algorithm 1's learned 3x3x3 filters) or "
                         "windows (classical boxes and guided filters the guidance chooses among; needs "
                         "--fusion sum)")
     t.add_argument("--windows", type=_windows, metavar="LIST",
-                   help="the windows of --proposal-stream windows, e.g. box:1,box:4,guided:9")
+                   help="the windows of --proposal-stream windows, e.g. box:0,box:4,guided:9,slant:4:0.5 "
+                        "(box:0 the cost itself; slant:R:G a box over a plane whose disparity grows G a row)")
     t.add_argument("--soft-argmin-radius", type=int, metavar="R",
                    help="at inference, soft-argmin over the 2R+1 disparities around the arg-min "
                         "(default 0: over all, the paper's Eq. (6))")
-    t.add_argument("--loss", choices=("l1", "likelihood"),
-                   help="l1 (default: the paper's L1 error of the soft-argmin) or likelihood (negative "
-                        "log-likelihood of the ground truth, for --soft-argmin-radius > 0)")
+    t.add_argument("--loss", choices=("l1", "likelihood", "choice"),
+                   help="l1 (default: the paper's L1 error of the soft-argmin), likelihood (negative "
+                        "log-likelihood of the ground truth, for --soft-argmin-radius > 0) or choice (the "
+                        "guidance's weight off the windows whose winner is right, for --proposal-stream "
+                        "windows on a classical cost)")
     t.add_argument("--background", type=float, help="synthetic background disparities up to this fraction "
                                                      "of --max-disp; default 0.9")
     t.add_argument("--optimizer", choices=("rmsprop", "adam"), help="default rmsprop (the paper)")

@@ -22,7 +22,8 @@ from .checks import check_max_disp, check_pair
 
 __all__ = ["AD_CENSUS_CHECKPOINT", "CENSUS_CHECKPOINT", "CENSUS_PAPER_CHECKPOINT",
            "DEFAULT_CHECKPOINT", "FINETUNED_CHECKPOINT", "MAX_CHECKPOINT", "NONE_CHECKPOINT",
-           "SYNTHETIC_CHECKPOINT", "ad_census_two_stream", "census_two_stream", "two_stream"]
+           "SGM_CHECKPOINT", "SYNTHETIC_CHECKPOINT", "ad_census_two_stream", "census_two_stream",
+           "sgm_two_stream", "sgm_windows_select", "two_stream"]
 
 #: The default of ``"two-stream"`` (``data/checkpoints/`` of the repository): the weights of the
 #: synthetic network below and of its fine-tuned copy :data:`FINETUNED_CHECKPOINT`, interpolated
@@ -47,6 +48,11 @@ CENSUS_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("census_windows.pt")
 #: The default checkpoint of ``"ad-census+two-stream"``: the same guidance stream and windows as
 #: :data:`CENSUS_CHECKPOINT`, trained by the same recipe on the AD-Census cost.
 AD_CENSUS_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("ad_census_windows.pt")
+
+#: The default checkpoint of ``"sgm+two-stream"`` and of ``best-learned``: the guidance stream choosing,
+#: per pixel, between the best classical pipeline's SGM volume itself and windows of it
+#: (``cost="ad-census+sgm"``, ``proposal_stream="windows"``; ``data/checkpoints/README.md``).
+SGM_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("sgm_windows.pt")
 
 #: The paper's proposal stream (3x3x3 support) learned on the census cost: the default of
 #: ``"census+two-stream"`` until the windows replaced it; ``checkpoint=CENSUS_PAPER_CHECKPOINT`` runs it.
@@ -73,6 +79,24 @@ def _load(path: str, mtime: float, max_disp: int | None):
     return _load(path, mtime, None).with_max_disp(max_disp).eval()
 
 
+def _model(method: str, checkpoint, default: Path, cost: str | None, max_disp: int, device: str):
+    """The network of ``checkpoint`` (``default`` if None), whose cost must be ``cost``, at ``max_disp``."""
+    if checkpoint is not None and not isinstance(checkpoint, str | os.PathLike):
+        raise ValueError(f"checkpoint must be the path of a file, got {checkpoint!r}")
+    path = Path(checkpoint) if checkpoint is not None else default
+    if checkpoint is None and not path.is_file():
+        raise ValueError(f"method {method!r} needs a trained network: pass checkpoint=FILE "
+                         f"(--checkpoint FILE); no checkpoint ships with this version yet ({path})")
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such checkpoint")
+    mtime = path.stat().st_mtime
+    stored = _load(str(path), mtime, None).config.cost
+    if cost is not None and stored != cost:
+        raise ValueError(f"method {method!r} runs a network trained on the {cost!r} cost, but checkpoint "
+                         f"{path} holds one with cost={stored!r}; run it with method='two-stream'")
+    return _load(str(path), mtime, max_disp).to(device)
+
+
 def _run(method: str, left, right, max_disp: int, checkpoint, default: Path, device: str,
          cost: str | None = None) -> np.ndarray:
     """The disparity of the network in ``checkpoint`` (``default`` if None), whose cost must be ``cost``."""
@@ -86,21 +110,8 @@ def _run(method: str, left, right, max_disp: int, checkpoint, default: Path, dev
     if C != 3:
         raise ValueError(f"method {method!r} needs RGB images (H, W, 3), got {left.shape}")
     max_disp = check_max_disp(max_disp, W)
-    if checkpoint is not None and not isinstance(checkpoint, str | os.PathLike):
-        raise ValueError(f"checkpoint must be the path of a file, got {checkpoint!r}")
     device = check_device(device)
-    path = Path(checkpoint) if checkpoint is not None else default
-    if checkpoint is None and not path.is_file():
-        raise ValueError(f"method {method!r} needs a trained network: pass checkpoint=FILE "
-                         f"(--checkpoint FILE); no checkpoint ships with this version yet ({path})")
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such checkpoint")
-    mtime = path.stat().st_mtime
-    stored = _load(str(path), mtime, None).config.cost
-    if cost is not None and stored != cost:
-        raise ValueError(f"method {method!r} runs a network trained on the {cost!r} cost, but checkpoint "
-                         f"{path} holds one with cost={stored!r}; run it with method='two-stream'")
-    model = _load(str(path), mtime, max_disp).to(device)
+    model = _model(method, checkpoint, default, cost, max_disp, device)
     dtype = next(model.parameters()).dtype
     left, right = (to_batch(im, dtype=dtype, device=device) for im in (left, right))
     with torch.no_grad():
@@ -204,3 +215,102 @@ def ad_census_two_stream(left, right, max_disp: int, *, checkpoint=None, device:
     """
     return _run("ad-census+two-stream", left, right, max_disp, checkpoint, AD_CENSUS_CHECKPOINT, device,
                 cost="ad-census")
+
+
+def sgm_windows_select(left, right, max_disp: int, *, checkpoint=None, subpixel="equiangular",
+                       lr_check: bool = False, lr_threshold: float = 1.0) -> np.ndarray:
+    """The learned windows on SGM's volume, read by winner-take-all: ``"sgm+two-stream"``'s core.
+
+    Parameters
+    ----------
+    left, right : (H, W, 3) ndarray
+        Rectified pair, uint8 or float in [0, 1].
+    max_disp : int
+        Disparities ``0 .. max_disp - 1`` (at most 512).
+    checkpoint : str or Path, optional
+        A :func:`stereo_edu.nn.model.save_checkpoint` file with ``cost="ad-census+sgm"`` and
+        ``proposal_stream="windows"``; by default :data:`SGM_CHECKPOINT`.
+    subpixel : {"equiangular", "parabola", None}
+        The subpixel fit through the fused costs around the winner (:func:`stereo_edu.pipeline.select`).
+    lr_check, lr_threshold
+        The left-right check on the same fused volume: the right view's winners are read from it
+        (one pass gives both), no second run.
+
+    Returns
+    -------
+    disp : (H, W) float32 ndarray
+        NaN where the check drops a pixel.
+
+    Notes
+    -----
+    What :func:`stereo_edu.ref.model.forward` computes up to the aggregated cost, then
+    :func:`stereo_edu.pipeline.select`, in the (H, W, D) layout of the compiled SGM pass: SGM's
+    volume (:func:`stereo_edu.ref.fused.pipeline_sgm_cost`), the windows by OpenCV
+    (:func:`stereo_edu.ref.windows.proposals_hwd`), their confidence, the guidance stream in
+    torch, then the guidance-weighted sum and both views' winners row by row
+    (:mod:`stereo_edu.ref._compiled.windows`), so that the fused volume is never written.
+    The tests hold it equal to the stages.
+    """
+    import torch
+
+    from .checks import check_bool, check_number
+    from .ref.disparity import lr_check as lr_check_maps
+    from .ref.disparity import subpixel_fit
+    from .ref.fused import pipeline_sgm_cost
+    from .ref.windows import confidence_hwd, fuse_wta_hwd, proposals_hwd
+
+    fit = subpixel_fit(subpixel) if subpixel is not None else None
+    lr_check = check_bool("lr_check", lr_check)
+    lr_threshold = check_number("lr_threshold", lr_threshold, 0, lo_open=False, hint=" (pixels)")
+    left, right = check_pair(left, right)
+    if left.shape[2] != 3:
+        raise ValueError(f"method 'sgm+two-stream' needs RGB images (H, W, 3), got {left.shape}")
+    max_disp = check_max_disp(max_disp, left.shape[1])
+    model = _model("sgm+two-stream", checkpoint, SGM_CHECKPOINT, "ad-census+sgm", max_disp, "cpu")
+    config = model.config
+    if config.proposal_stream != "windows":
+        raise ValueError(f"method 'sgm+two-stream' runs windows checkpoints (proposal_stream='windows'), "
+                         f"got proposal_stream={config.proposal_stream!r}")
+    volume = pipeline_sgm_cost(left, right, max_disp, layout="hwd")                      # (H, W, D)
+    proposals = proposals_hwd(volume, left, config.windows)                              # (G, H, W, D)
+    del volume
+    features = confidence_hwd(proposals)                                                 # (2G, H, W)
+    dtype = next(model.parameters()).dtype
+    with torch.no_grad():
+        image = torch.from_numpy(np.ascontiguousarray(left.transpose(2, 0, 1)))[None].to(dtype)
+        weights = model.aggregation.guidance(image, torch.from_numpy(features)[None].to(dtype))[0]
+    weights = np.ascontiguousarray(weights.float().numpy())
+    disp, disp_right, offset = fuse_wta_hwd(proposals, weights, fit)
+    if lr_check:
+        disp = lr_check_maps(disp, disp_right, threshold=lr_threshold)
+    return disp + offset if fit else disp
+
+
+@registry.register_matcher("sgm+two-stream")
+def sgm_two_stream(left, right, max_disp: int, *, checkpoint=None) -> np.ndarray:
+    """Disparity by the learned windows on the best classical pipeline's SGM volume.
+
+    Parameters
+    ----------
+    left, right : (H, W, 3) ndarray
+        Rectified pair, uint8 or float in [0, 1].
+    max_disp : int
+        Disparities ``0 .. max_disp - 1``.
+    checkpoint : str or Path, optional
+        A windows checkpoint with ``cost="ad-census+sgm"``; by default :data:`SGM_CHECKPOINT`.
+
+    Returns
+    -------
+    disp : (H, W) float32 ndarray
+        Dense: winner-take-all on the guidance-weighted sum of the windows, with the equiangular
+        subpixel fit (:func:`sgm_windows_select`); ``best-learned`` adds the refinements.
+
+    Notes
+    -----
+    The guidance stream of Yu et al. (Algorithm 1, steps 1-3, and Eq. (5) with the sum) choosing,
+    at each pixel, between SGM's aggregated cost itself (``box:0``) and boxes and guided filters
+    of it: SGM's paths decide along its scan lines, the windows add the 2-D support that its
+    streaks lack, and the guidance learns where each helps from the image and from each
+    proposal's confidence.
+    """
+    return sgm_windows_select(left, right, max_disp, checkpoint=checkpoint)

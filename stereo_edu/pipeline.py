@@ -22,7 +22,8 @@ from .ref import disparity as ref_disparity
 from .ref import fused
 from .ref.impl import available as numba_available
 
-__all__ = ["cost_volume", "aggregate", "match", "select", "refine", "BEST_CLASSICAL", "BEST_LEARNED"]
+__all__ = ["cost_volume", "aggregate", "match", "select", "refine", "learned_pipeline", "BEST_CLASSICAL",
+           "BEST_LEARNED", "SGM_LEARNED"]
 
 for _name, _fn in ref_cost.COSTS.items():
     registry.register_cost(_name)(_fn)
@@ -108,6 +109,25 @@ def best_learned(left, right, max_disp: int, *, checkpoint=None, device: str = "
 
 
 best_learned.lr_checked = True
+
+
+#: The learned windows on SGM's volume inside the best pipeline: ``sgm+two-stream`` read by
+#: winner-take-all with ``best-classical``'s subpixel fit and left-right check (on the same fused
+#: volume: one pass gives both views), then its speckle removal and filling.
+SGM_LEARNED = {"select": {"subpixel": "equiangular", "lr_check": True, "lr_threshold": 1.0},
+               "refine": {"speckles": 100, "fill": True, "median_radius": 9}}
+
+
+def learned_pipeline(left, right, max_disp: int, *, checkpoint=None) -> np.ndarray:
+    """:data:`SGM_LEARNED`: the learned windows on the best pipeline's SGM, with its refinements.
+
+    ``checkpoint`` goes to :func:`stereo_edu.learned.sgm_windows_select` (by default
+    :data:`stereo_edu.learned.SGM_CHECKPOINT`).  Dense.
+    """
+    from .learned import sgm_windows_select
+
+    disp = sgm_windows_select(left, right, max_disp, checkpoint=checkpoint, **SGM_LEARNED["select"])
+    return refine(disp, check_pair(left, right)[0], **SGM_LEARNED["refine"])
 
 
 def cost_volume(left, right, max_disp: int, *, cost: str = "ad", outside: str = "worst",

@@ -56,6 +56,7 @@ from .nn.checks import check_device
 from .nn.disparity import disparity_loss, likelihood_loss
 from .nn.images import to_batch
 from .nn.model import ModelConfig, StereoNet, load_checkpoint, save_checkpoint
+from .nn.windows import choice_loss
 from .ref.model import AGGREGATIONS
 from .ref.windows import WINDOWS
 
@@ -67,7 +68,7 @@ __all__ = ["TrainConfig", "train", "train_step", "make_optimizer", "predict", "v
 #: the validation with the lowest held-out synthetic EPE so far, and one row per validation.
 CHECKPOINT, MODEL, BEST, HISTORY = "checkpoint.pt", "model.pt", "best.pt", "history.csv"
 OPTIMIZERS = ("rmsprop", "adam")
-LOSSES = ("l1", "likelihood")
+LOSSES = ("l1", "likelihood", "choice")
 SCHEDULES = ("constant", "cosine")
 #: Seed of the held-out synthetic validation pairs, the same for every run (training seeds are
 #: drawn from (seed, step, rank, item) and never meet it: the tags below keep the streams apart).
@@ -93,12 +94,14 @@ class TrainConfig:
         The :class:`~stereo_edu.nn.model.ModelConfig` of the network; ``cost="census"`` (or
         ``"ad"``) trains the aggregation alone on a classical cost volume, and
         ``proposal_stream="windows"`` offers it classical windows to choose among.
-    loss : {"l1", "likelihood"}
+    loss : {"l1", "likelihood", "choice"}
         ``"l1"``: the L1 error of the soft-argmin, the paper's Eq. (7) averaged over the valid
         pixels where the paper sums it (:func:`~stereo_edu.nn.disparity.disparity_loss`);
         ``"likelihood"``: the negative log-likelihood of the ground truth under ``softmax(-C_a)``
         (:func:`~stereo_edu.nn.disparity.likelihood_loss`), for a disparity read at the best
-        peak (``soft_argmin_radius`` > 0).
+        peak (``soft_argmin_radius`` > 0); ``"choice"``, for ``proposal_stream="windows"`` on a
+        classical cost: the guidance's weight off the windows whose winner is within 1 px of the
+        truth (:func:`~stereo_edu.nn.windows.choice_loss`), for a pipeline that reads the winner.
     background : float
         Upper end of the synthetic background's disparity range as a fraction of ``max_disp``
         (:func:`~stereo_edu.data.synthetic.make_pair`); 0.9 spreads the disparities over the
@@ -193,6 +196,10 @@ class TrainConfig:
             raise ValueError(f"optimizer must be one of {', '.join(OPTIMIZERS)}, got {self.optimizer!r}")
         if self.loss not in LOSSES:
             raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {self.loss!r}")
+        if self.loss == "choice" and (self.proposal_stream != "windows" or self.cost == "learned"):
+            raise ValueError("loss='choice' trains the choice among fixed windows: it needs "
+                             "proposal_stream='windows' on a classical cost, got "
+                             f"proposal_stream={self.proposal_stream!r}, cost={self.cost!r}")
         if self.schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {', '.join(SCHEDULES)}, got {self.schedule!r}")
         check_number("lr", self.lr, 0.0)
@@ -526,10 +533,12 @@ def train_step(net: torch.nn.Module, optimizer: torch.optim.Optimizer, cfg: Trai
     left, right, disp_gt = (x.to(device) for x in batch)
     for group in optimizer.param_groups:
         group["lr"] = _lr_at(cfg, step)
-    likelihood = cfg.loss == "likelihood"
+    volumes = cfg.loss in ("likelihood", "choice")
     with _autocast(device, cfg.bf16):
-        out = net(left, right, return_volumes=likelihood)        # the streams are not kept: less memory
-    if likelihood:
+        out = net(left, right, return_volumes=volumes)           # the streams are not kept: less memory
+    if cfg.loss == "choice":
+        loss = choice_loss(out["proposals"].float(), out["guidance"].float(), disp_gt)
+    elif volumes:
         loss = likelihood_loss(out["aggregated"].float(), disp_gt, cfg.max_disp)
     else:
         loss = disparity_loss(out.float(), disp_gt, cfg.max_disp)

@@ -561,7 +561,7 @@ def test_cli_trains_the_windows_stream(tmp_path, capsys):
     assert "fusion='sum'" in err and len(err.strip().splitlines()) == 1
     assert main(["train", "--out", str(tmp_path / "x"), "--fusion", "sum", "--proposal-stream", "windows",
                  "--windows", "box:1,disc:3"]) == 2
-    assert "'box:R' or 'guided:R'" in capsys.readouterr().err
+    assert "'box:R' (R >= 0), 'guided:R' (R >= 1) or 'slant:R:G'" in capsys.readouterr().err
 
 
 def test_cli_train_and_its_errors(tmp_path, capsys):

@@ -215,7 +215,7 @@ def test_train_config_carries_the_windows(tmp_path):
     model, _ = load_checkpoint(result["model"])
     assert model.config.windows == ("box:1", "guided:2") and model.config.soft_argmin_radius == 2
     assert result["history"][-1]["loss"] > 0
-    with pytest.raises(ValueError, match="loss must be one of l1, likelihood"):
+    with pytest.raises(ValueError, match="loss must be one of l1, likelihood, choice"):
         TrainConfig(loss="l2")
 
 
@@ -223,8 +223,8 @@ def test_train_config_carries_the_windows(tmp_path):
 
 
 @pytest.mark.parametrize("windows, match", [
-    (["cross:3"], "windows must be 'box:R' or 'guided:R'"),
-    (["box:0"], "windows must be 'box:R' or 'guided:R'"),
+    (["cross:3"], r"windows must be 'box:R' \(R >= 0"),
+    (["guided:0"], r"'guided:R' \(R >= 1\) or 'slant:R:G'"),
     ("box:1", "non-empty list"),
     ([], "non-empty list"),
     (["box:1", "box:1"], "must not repeat"),

@@ -9,6 +9,7 @@ their dtype and device.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -17,7 +18,7 @@ from ..ref.cost import AD_CENSUS_LAMBDAS, INVALID, ad_census_scale, window_offse
 from .checks import check_pair
 from .volume import feature_volume  # the deep pipeline's cost stage, the feature volume
 
-__all__ = ["ad", "census", "ad_census", "feature_volume"]
+__all__ = ["ad", "census", "ad_census", "pipeline_sgm", "feature_volume"]
 
 
 def ad(left: torch.Tensor, right: torch.Tensor, max_disp: int) -> torch.Tensor:
@@ -160,3 +161,45 @@ def ad_census(left: torch.Tensor, right: torch.Tensor, max_disp: int, *, radius:
     D, W = cost.shape[1], cost.shape[-1]
     invalid = torch.arange(W, device=cost.device) < torch.arange(D, device=cost.device)[:, None]   # (D, W)
     return torch.where(invalid[:, None, :], INVALID, cost.clamp(max=1.0))
+
+
+def pipeline_sgm(left: torch.Tensor, right: torch.Tensor, max_disp: int) -> torch.Tensor:
+    """The best classical pipeline's AD-Census after its SGM, ``(B, D, H, W)``; no gradient.
+
+    Parameters
+    ----------
+    left, right : (B, 3, H, W) float tensor
+        Rectified pairs in [0, 1].
+    max_disp : int
+        Number of disparity hypotheses ``0 .. max_disp - 1``, at most W.
+
+    Returns
+    -------
+    cost : (B, D, H, W) tensor
+        :func:`stereo_edu.ref.fused.pipeline_sgm_cost` of each pair
+        (:data:`~stereo_edu.ref.fused.PIPELINE_SGM`, divided by its bound ``1 + P2``: in [0, 1]),
+        in the dtype and on the device of ``left``.
+
+    Notes
+    -----
+    Not a torch twin but the NumPy reference itself, pair by pair: SGM's minimum over
+    hypotheses has no useful gradient, and what learns on top of it (the windows' guidance)
+    needs none through it, so the compiled classical pass serves training and inference alike.
+
+    Examples
+    --------
+    >>> right = torch.rand(1, 3, 5, 12, generator=torch.Generator().manual_seed(0))
+    >>> left = torch.roll(right, 2, dims=-1)                # left[x] = right[x - 2]
+    >>> pipeline_sgm(left, right, 4)[0, :, 2, 3:10].argmin(dim=0).tolist()
+    [2, 2, 2, 2, 2, 2, 2]
+    """
+    from ..ref.fused import pipeline_sgm_cost
+
+    check_pair(left, right)
+    max_disp = check_max_disp(max_disp, left.shape[-1])
+    def as_image(t: torch.Tensor) -> np.ndarray:
+        return np.ascontiguousarray(t.detach().permute(1, 2, 0).cpu().numpy())
+
+    volumes = [pipeline_sgm_cost(as_image(lt), as_image(rt), max_disp)
+               for lt, rt in zip(left, right, strict=True)]
+    return torch.from_numpy(np.stack(volumes)).to(dtype=left.dtype, device=left.device)

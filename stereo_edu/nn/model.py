@@ -30,7 +30,7 @@ from ..ref.model import AGGREGATIONS, COSTS, INITIAL_COST_SCALE, TWO_STREAM_MODE
 from ..ref.model import FILTERS as REF_FILTERS
 from .aggregate import box, guided
 from .checks import check_pair
-from .cost import ad, ad_census, census
+from .cost import ad, ad_census, census, pipeline_sgm
 from .cost_net import CostNet
 from .disparity import local_soft_argmin, soft_argmin
 from .features import FeatureExtractor
@@ -164,6 +164,8 @@ class StereoNet(nn.Module):
             return ad(left, right, max_disp)
         if self.config.cost == "ad-census":
             return ad_census(left, right, max_disp, radius=self.config.census_radius)
+        if self.config.cost == "ad-census+sgm":
+            return pipeline_sgm(left, right, max_disp)
         return census(left, right, max_disp, radius=self.config.census_radius)
 
     def forward(self, left: torch.Tensor, right: torch.Tensor, *, return_volumes: bool = False):

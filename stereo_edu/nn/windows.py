@@ -10,14 +10,16 @@ proposal's confidence).  The NumPy twin, and the reasons, are in
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import nn
 
-from ..ref.windows import GUIDED_EPS, MARGIN_SCALE, WINDOWS, parse_windows
+from ..checks import describe
+from ..ref.windows import GUIDED_EPS, MARGIN_SCALE, WINDOWS, parse_windows, slant_shifts, window_name
 from .aggregate import box, guided
 from .two_stream import GuidanceStream, check_cost_image, fuse
 
-__all__ = ["WindowStream", "window_proposals", "confidence", "WINDOWS"]
+__all__ = ["WindowStream", "window_proposals", "confidence", "slant", "choice_loss", "WINDOWS"]
 
 #: Under torch.no_grad the windows filter this many bytes of cost at a time at most (the guided
 #: filter holds several volumes of the chunk's size); the result is the same.
@@ -53,16 +55,44 @@ def window_proposals(cost: torch.Tensor, image: torch.Tensor, windows=WINDOWS) -
         chunk = max(1, INFERENCE_CHUNK_BYTES // max(1, B * H * W * cost.element_size()))
     out = cost.new_empty(B, len(specs), D, H, W) if chunk < D else None
     planes = []
-    for g, (kind, radius) in enumerate(specs):
+    for g, (kind, radius, gradient) in enumerate(specs):
         r = max(1, min(radius, limit))
         apply = (lambda c, r=r: box(c, radius=r)) if kind == "box" else (
             lambda c, r=r: guided(c, image, radius=r, eps=GUIDED_EPS))
+        if kind == "box" and radius == 0:                       # box:0, the cost itself
+            apply = torch.clone
+        elif kind == "slant":
+            apply = lambda c, r=radius, s=gradient: slant(c, r, s)          # noqa: E731
         if out is None:
             planes.append(apply(cost))
             continue
         for d0 in range(0, D, chunk):
             out[:, g, d0:d0 + chunk] = apply(cost[:, d0:d0 + chunk])
     return out if out is not None else torch.stack(planes, dim=1)
+
+
+def slant(cost: torch.Tensor, radius: int, gradient: float) -> torch.Tensor:
+    """The slanted box of :func:`stereo_edu.ref.windows.slant` on ``(B, D, H, W)``; differentiable.
+
+    Examples
+    --------
+    >>> bool((slant(torch.full((1, 3, 4, 5), 0.5), 1, 0.5) - 0.5).abs().max() < 1e-6)
+    True
+    """
+    B, D, H, W = cost.shape
+    k = min(radius, W - 1)
+    rows = torch.nn.functional.avg_pool2d(cost, (1, 2 * k + 1), stride=1, padding=(0, k),
+                                          count_include_pad=False)
+    total = torch.zeros_like(rows)
+    count = cost.new_zeros(1, D, H, 1)
+    for dy, shift in slant_shifts(radius, gradient):
+        y0, y1 = max(0, -dy), min(H, H - dy)
+        d0, d1 = max(0, -shift), min(D, D - shift)
+        if y0 >= y1 or d0 >= d1:
+            continue
+        total[:, d0:d1, y0:y1] = total[:, d0:d1, y0:y1] + rows[:, d0 + shift:d1 + shift, y0 + dy:y1 + dy]
+        count[:, d0:d1, y0:y1] += 1
+    return total / count
 
 
 def _proposals_by_the_references(cost: torch.Tensor, image: torch.Tensor, specs, limit: int) -> torch.Tensor:
@@ -73,13 +103,22 @@ def _proposals_by_the_references(cost: torch.Tensor, image: torch.Tensor, specs,
     """
     from ..ref.aggregate import box as ref_box
     from ..ref.aggregate import guided as ref_guided
+    from ..ref.windows import proposals_hwd
 
     costs = cost.numpy()
     images = image.permute(0, 2, 3, 1).contiguous().numpy()
     out = torch.empty(cost.shape[0], len(specs), *cost.shape[1:], dtype=cost.dtype)
     for b in range(cost.shape[0]):
-        for g, (kind, radius) in enumerate(specs):
+        for g, (kind, radius, gradient) in enumerate(specs):
             r = max(1, min(radius, limit))
+            if kind == "box" and radius == 0:
+                out[b, g] = cost[b]
+                continue
+            if kind == "slant":                         # the (H, W, D) kernel: a transpose is cheaper
+                hwd = np.ascontiguousarray(costs[b].transpose(1, 2, 0))
+                plane = proposals_hwd(hwd, images[b], [window_name((kind, radius, gradient))])[0]
+                out[b, g] = torch.from_numpy(plane.transpose(2, 0, 1))
+                continue
             plane = (ref_box(costs[b], radius=r) if kind == "box"
                      else ref_guided(costs[b], images[b], radius=r, eps=GUIDED_EPS))
             out[b, g] = torch.from_numpy(plane)
@@ -144,7 +183,7 @@ class WindowStream(nn.Module):
 
     def __init__(self, windows=WINDOWS, width: int = 16):
         super().__init__()
-        self.windows = tuple(f"{k}:{r}" for k, r in parse_windows(windows))
+        self.windows = tuple(window_name(spec) for spec in parse_windows(windows))
         G = len(self.windows)
         self.guidance = GuidanceStream(G, width, extra=2 * G)
 
@@ -158,3 +197,37 @@ class WindowStream(nn.Module):
         Gw = self.guidance(image, confidence(P))                               # (B, G, H, W)
         out = fuse(P, Gw, "sum")
         return (out, P, Gw) if return_streams else out
+
+
+def choice_loss(proposals: torch.Tensor, guidance: torch.Tensor, disp_gt: torch.Tensor,
+                tolerance: float = 1.0) -> torch.Tensor:
+    """The guidance's weight off the proposals whose winner is right, batched; differentiable in ``guidance``.
+
+    Twin of :func:`stereo_edu.ref.windows.choice_loss` (which says why): ``proposals`` ``(B, G, D, H, W)``,
+    ``guidance`` ``(B, G, H, W)`` (the softmax), ``disp_gt`` ``(B, H, W)``; the mean over the
+    informative pixels of the whole batch, 0 (with a zero gradient) where there is none.
+
+    Examples
+    --------
+    >>> P = torch.ones(1, 2, 3, 1, 2)
+    >>> P[0, 0, 1], P[0, 1, 2] = 0, 0
+    >>> round(choice_loss(P, torch.full((1, 2, 1, 2), 0.5), torch.tensor([[[1.0, 2.0]]])).item(), 4)
+    0.6931
+    """
+    if not isinstance(proposals, torch.Tensor) or proposals.ndim != 5:
+        raise ValueError(f"proposals must be a (B, G, D, H, W) tensor, got {describe(proposals)}")
+    B, G, D, H, W = proposals.shape
+    if not isinstance(guidance, torch.Tensor) or tuple(guidance.shape) != (B, G, H, W):
+        raise ValueError(f"guidance must be a (B, G, H, W) = {(B, G, H, W)} tensor, got {describe(guidance)}")
+    if not isinstance(disp_gt, torch.Tensor) or tuple(disp_gt.shape) != (B, H, W):
+        raise ValueError(f"disp_gt must be a (B, H, W) = {(B, H, W)} tensor, got {describe(disp_gt)}")
+    with torch.no_grad():
+        gt = disp_gt.to(torch.float64)
+        valid = torch.isfinite(gt) & (gt >= 0) & (gt < D)
+        winners = proposals.argmin(dim=2).to(torch.float64)                     # (B, G, H, W)
+        right = (winners - torch.where(valid, gt, torch.zeros_like(gt))[:, None]).abs() < tolerance
+        informative = valid & right.any(dim=1) & ~right.all(dim=1)
+    if not informative.any():
+        return guidance.sum() * 0
+    mass = (guidance * right.to(guidance.dtype)).sum(dim=1)[informative]
+    return -torch.log(mass.clamp_min(1e-12)).mean()

@@ -36,7 +36,14 @@ from .disparity import lr_check as lr_check_maps
 from .disparity import subpixel_fit
 from .impl import available
 
-__all__ = ["eight_bit", "ad_census_8bit", "ad_census_sgm", "ad_census_sgm_select"]
+__all__ = ["eight_bit", "ad_census_8bit", "ad_census_sgm", "ad_census_sgm_select", "ad_census_sgm_volume",
+           "PIPELINE_SGM", "pipeline_sgm_volume", "pipeline_sgm_cost"]
+
+#: The cost and the SGM of the best classical pipeline (:data:`stereo_edu.pipeline.BEST_CLASSICAL`;
+#: ``tests/test_sgm_windows.py`` holds them equal): the cost ``"ad-census+sgm"`` of
+#: :class:`stereo_edu.ref.model.ModelConfig`, on which the learned windows of ``best-learned`` work.
+PIPELINE_SGM = {"radius": 3, "lambda_census": 0.15, "lambda_ad": 0.5, "p1": 0.819, "p2": 7.8312,
+                "adaptive_p2": True, "outside": "mean"}
 
 
 def eight_bit(image: np.ndarray) -> np.ndarray | None:
@@ -171,6 +178,39 @@ def ad_census_sgm(left, right, max_disp: int, *, radius: int = 3, lambda_census:
     return disp_left, disp_right
 
 
+def ad_census_sgm_volume(left, right, max_disp: int, *, radius: int = 3, lambda_census: float = 0.3,
+                         lambda_ad: float = 0.1, p1: float = _sgm.DEFAULT_P1, p2: float = _sgm.DEFAULT_P2,
+                         paths=8, adaptive_p2: bool = False, outside: str = "worst",
+                         layout: str = "dhw") -> np.ndarray:
+    """The aggregated volume of AD-Census and SGM by the compiled pass (8-bit images only).
+
+    Parameters as :func:`ad_census_sgm`; ``layout`` ``"dhw"`` gives the library's ``(D, H, W)``,
+    ``"hwd"`` the pass's own ``(H, W, D)`` (a transpose less: OpenCV's filters take it as an
+    image of D channels).
+
+    Returns
+    -------
+    cost : (D, H, W) or (H, W, D) float32 ndarray
+        ``sgm(ad_census(left, right, ...), left, ...)`` (with ``outside="mean"``, of
+        :func:`~stereo_edu.ref.cost.outside_mean` of the cost) to float32 rounding: the pass sums
+        the paths in its own order.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> right = rng.integers(0, 256, (9, 24, 3), dtype=np.uint8)
+    >>> left = np.roll(right, 3, axis=1)          # left[x] = right[x - 3]
+    >>> cost = ad_census_sgm_volume(left, right, 6, radius=1)
+    >>> cost.shape, bool((cost.argmin(axis=0)[:, 3:] == 3).all())
+    ((6, 9, 24), True)
+    """
+    if layout not in ("dhw", "hwd"):
+        raise ValueError(f"layout must be 'dhw' or 'hwd', got {layout!r}")
+    store = _sgm_wta(left, right, max_disp, None, radius, lambda_census, lambda_ad, p1, p2, paths,
+                     adaptive_p2, outside, keep=True)[3]
+    return np.ascontiguousarray(store.transpose(2, 0, 1)) if layout == "dhw" else store
+
+
 def ad_census_sgm_select(left, right, max_disp: int, *, subpixel: bool | str | None = False,
                          lr_check: bool = False, lr_threshold: float = 1.0, radius: int = 3,
                          lambda_census: float = 0.3, lambda_ad: float = 0.1, p1: float = _sgm.DEFAULT_P1,
@@ -204,9 +244,77 @@ def ad_census_sgm_select(left, right, max_disp: int, *, subpixel: bool | str | N
     return disp + offset if fit else disp
 
 
+def pipeline_sgm_volume(left: np.ndarray, right: np.ndarray, max_disp: int, *,
+                        layout: str = "dhw") -> np.ndarray:
+    """The best classical pipeline's aggregated cost, :data:`PIPELINE_SGM`, of a checked pair.
+
+    By the compiled pass (:func:`ad_census_sgm_volume`) where the pair is 8-bit float32 and Numba
+    is installed, else by the stages in the pair's dtype (float64 stays float64, as
+    :func:`stereo_edu.ref.model.forward` needs to be the torch model's float64 twin).  On a float64
+    pair a census bit can differ from the pass's where two grey levels tie in one precision and not
+    in the other; on the same float32 pair both routes agree to float32 rounding.
+
+    Parameters
+    ----------
+    left, right : (H, W, C) float ndarray
+        A pair as :func:`stereo_edu.checks.check_pair` returns it.
+    max_disp : int
+        Disparities ``0 .. max_disp - 1``.
+    layout : {"dhw", "hwd"}
+        ``(D, H, W)``, or ``(H, W, D)`` (the compiled pass's own, without a transpose).
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> right = rng.integers(0, 256, (9, 24, 3)) / 255.0
+    >>> left = np.roll(right, 3, axis=1)          # left[x] = right[x - 3]
+    >>> cost = pipeline_sgm_volume(left, right, 6)
+    >>> cost.dtype, bool((cost.argmin(axis=0)[:, 3:] == 3).all())
+    (dtype('float64'), True)
+    """
+    if layout not in ("dhw", "hwd"):
+        raise ValueError(f"layout must be 'dhw' or 'hwd', got {layout!r}")
+    p = PIPELINE_SGM
+    cost_args = {k: p[k] for k in ("lambda_census", "lambda_ad")}
+    sgm_args = {k: p[k] for k in ("p1", "p2", "adaptive_p2")}
+    if (left.dtype == np.float32 and right.dtype == np.float32 and available()
+            and eight_bit(left) is not None and eight_bit(right) is not None):
+        return ad_census_sgm_volume(left, right, max_disp, radius=p["radius"], outside=p["outside"],
+                                    layout=layout, **cost_args, **sgm_args)
+    volume = _cost.ad_census_volume(left, right, max_disp, p["radius"], **cost_args)
+    if p["outside"] == "mean":
+        volume = _cost.outside_mean(volume, inplace=True)
+    volume = _sgm.sgm(volume, left, **sgm_args)
+    return np.ascontiguousarray(volume.transpose(1, 2, 0)) if layout == "hwd" else volume
+
+
+def pipeline_sgm_cost(left: np.ndarray, right: np.ndarray, max_disp: int, *,
+                      layout: str = "dhw") -> np.ndarray:
+    """:func:`pipeline_sgm_volume` divided by ``1 + P2``, its bound: a cost in [0, 1] as the others.
+
+    Each path's ``L_r`` is at most ``max C + P2`` (:func:`stereo_edu.ref.sgm.sgm`) and the costs
+    are at most 1, so their mean over the paths lies in ``[0, 1 + P2]``.  Dividing by that bound
+    moves no minimum and gives the learned windows' guidance (:func:`stereo_edu.ref.windows.confidence`)
+    best costs and margins on the scale of the raw costs; at SGM's own scale its inputs are ten
+    times larger and the softmax over the windows saturates.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> right = rng.integers(0, 256, (9, 24, 3)) / 255.0
+    >>> cost = pipeline_sgm_cost(np.roll(right, 3, axis=1), right, 6)
+    >>> bool(0 <= cost.min() and cost.max() <= 1)
+    True
+    """
+    volume = pipeline_sgm_volume(left, right, max_disp, layout=layout)
+    volume *= volume.dtype.type(1 / (1 + PIPELINE_SGM["p2"]))
+    return volume
+
+
 def _sgm_wta(left, right, max_disp, fit, radius, lambda_census, lambda_ad, p1, p2, paths, adaptive_p2,
-             outside):
-    """Both views' winners and the left one's subpixel offsets (zeros without ``fit``), checked inputs."""
+             outside, keep=False):
+    """Both views' winners and the left one's subpixel offsets (zeros without ``fit``), checked inputs;
+    with ``keep`` also the aggregated volume, (H, W, D), as a fourth value."""
     _need_numba()
     from ._compiled.fused import FITS, sgm_wta
     from ._compiled.sgm import ORDER
@@ -221,4 +329,6 @@ def _sgm_wta(left, right, max_disp, fit, radius, lambda_census, lambda_ad, p1, p
     grey = _sgm.grey_levels(left)                                # for adaptive P2
     use = np.array([r in dirs for r in ORDER])
     store = _scratch((H, W, max_disp))
-    return sgm_wta(*inputs, *tables, use, p1, p2, grey, adaptive, np.float32(1 / len(dirs)), store, FITS[fit])
+    out = sgm_wta(*inputs, *tables, use, p1, p2, grey, adaptive, np.float32(1 / len(dirs)), store, FITS[fit],
+                  keep)
+    return (*out, store) if keep else out

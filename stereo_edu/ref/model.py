@@ -27,10 +27,11 @@ from .cost import ad_census_volume, ad_volume, census_volume
 from .cost_net import cost_net
 from .disparity import local_soft_argmin, soft_argmin
 from .features import feature_extractor
+from .fused import pipeline_sgm_cost
 from .guided import guided
 from .two_stream import FUSIONS, MODES, check_fusion, two_stream
 from .volume import feature_volume
-from .windows import WINDOWS, parse_windows, window_stream
+from .windows import WINDOWS, parse_windows, window_name, window_stream
 
 __all__ = ["AGGREGATIONS", "COSTS", "FILTERS", "FUSIONS", "INITIAL_COST_SCALE", "PROPOSAL_STREAMS",
            "TWO_STREAM_MODES", "ModelConfig", "forward", "sub_params"]
@@ -57,8 +58,11 @@ AGGREGATIONS = (TWO_STREAM_MODES[0], "none", *TWO_STREAM_MODES[1:], *(f for f in
 PROPOSAL_STREAMS = ("paper", "windows")
 
 #: Where C0 comes from: the paper's features and 3D network, or a classical cost of
-#: :mod:`stereo_edu.ref.cost` (absolute difference, census, AD-Census), with only the aggregation learned.
-COSTS = ("learned", "ad", "census", "ad-census")
+#: :mod:`stereo_edu.ref.cost` (absolute difference, census, AD-Census), with only the aggregation learned,
+#: or ``"ad-census+sgm"``, the best classical pipeline's AD-Census after its SGM
+#: (:func:`stereo_edu.ref.fused.pipeline_sgm_cost`): a cost already aggregated, which the learned
+#: windows aggregate once more.
+COSTS = ("learned", "ad", "census", "ad-census", "ad-census+sgm")
 
 #: The initial ``exp(log_scale)`` of a classical cost: soft-argmin of ``50 * census`` on the
 #: Motorcycle pair at half size has an EPE of 2.9 px, as winner-take-all (3.1 px); at scale 1 it
@@ -100,7 +104,10 @@ class ModelConfig:
         One of :data:`COSTS`: ``"learned"`` (the paper's features and 3D
         network give C0), or ``"ad"`` / ``"census"`` / ``"ad-census"``, a classical cost of
         :mod:`stereo_edu.ref.cost` at full resolution (in [0, 1], lower is
-        better, 1.0 where ``x - d < 0``); then ``features`` is unused.
+        better, 1.0 where ``x - d < 0``); then ``features`` is unused.  ``"ad-census+sgm"``
+        is the best classical pipeline's cost after its SGM
+        (:data:`stereo_edu.ref.fused.PIPELINE_SGM`, its own census window; the mean outside
+        the image), for the learned windows to aggregate further.
     census_radius : int
         Window radius of the census transform for ``cost="census"`` and ``"ad-census"``: 3, a
         7 x 7 window (48 bits), the default of :func:`stereo_edu.ref.cost.census`.  AD-Census
@@ -193,7 +200,7 @@ class ModelConfig:
         if not isinstance(self.proposal_stream, str) or self.proposal_stream not in PROPOSAL_STREAMS:
             raise ValueError(f"proposal_stream must be one of {', '.join(map(repr, PROPOSAL_STREAMS))}, "
                              f"got {self.proposal_stream!r}")
-        windows = tuple(f"{kind}:{radius}" for kind, radius in parse_windows(self.windows))
+        windows = tuple(window_name(spec) for spec in parse_windows(self.windows))
         if self.proposal_stream == "windows":
             if self.aggregation != "two-stream":
                 raise ValueError("proposal_stream='windows' is a proposal stream of "
@@ -279,6 +286,8 @@ def _classical_cost(params: dict, config: ModelConfig, left: np.ndarray,
         cost = ad_volume(left, right, config.max_disp)
     elif config.cost == "ad-census":
         cost = ad_census_volume(left, right, config.max_disp, config.census_radius)
+    elif config.cost == "ad-census+sgm":
+        cost = pipeline_sgm_cost(left, right, config.max_disp)
     else:
         cost = census_volume(left, right, config.max_disp, config.census_radius)
     return cost, np.exp(log_scale.astype(left.dtype).reshape(()))

@@ -18,6 +18,8 @@ in [0, 1], proposals ``(G, D, H, W)``, confidence ``(2 G, H, W)``, guidance
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..checks import check_volume, describe
@@ -25,8 +27,9 @@ from .box import box
 from .guided import guided
 from .two_stream import as_rgb, fuse, guidance
 
-__all__ = ["WINDOWS", "GUIDED_EPS", "MARGIN_SCALE", "parse_windows", "window_proposals", "confidence",
-           "window_stream"]
+__all__ = ["WINDOWS", "GUIDED_EPS", "MARGIN_SCALE", "parse_windows", "window_name", "slant", "slant_shifts",
+           "window_proposals", "confidence", "window_stream", "proposals_hwd", "confidence_hwd",
+           "fuse_wta_hwd", "choice_loss"]
 
 #: The default proposals: boxes of 3 to 33 pixels and guided filters of 9 x 9 and 19 x 19 (radius 4 and 9).
 #: Chosen by measurement on the census cost of Motorcycle (chapter 05): the best of these per pixel,
@@ -40,33 +43,119 @@ GUIDED_EPS = 1e-4
 #: guidance sees it: on census costs margins are 0.01-0.1, the image and the best cost about 0.5.
 MARGIN_SCALE = 10.0
 
-_KINDS = ("box", "guided")
+_KINDS = ("box", "guided", "slant")
+
+#: The most channels OpenCV's Python binding passes to a filter in one image.
+_CV_CHANNELS = 128
 
 
-def parse_windows(windows) -> tuple[tuple[str, int], ...]:
-    """``("box:4", "guided:9")`` as ``(("box", 4), ("guided", 9))``, checked.
+_WINDOW_HELP = "'box:R' (R >= 0), 'guided:R' (R >= 1) or 'slant:R:G' (|G| <= 4)"
+
+
+def parse_windows(windows) -> tuple[tuple, ...]:
+    """``("box:4", "slant:4:0.5")`` as ``(("box", 4, 0.0), ("slant", 4, 0.5))``: ``(kind, radius, gradient)``.
+
+    Each window checked; the gradient is 0 but for ``"slant"``.
 
     Examples
     --------
-    >>> parse_windows(["box:1", "guided:9"])
-    (('box', 1), ('guided', 9))
+    >>> parse_windows(["box:1", "guided:9", "slant:4:0.5"])
+    (('box', 1, 0.0), ('guided', 9, 0.0), ('slant', 4, 0.5))
     >>> parse_windows(["cross:3"])
     Traceback (most recent call last):
     ...
-    ValueError: windows must be 'box:R' or 'guided:R' with R an int >= 1, got 'cross:3'
+    ValueError: windows must be 'box:R' (R >= 0), 'guided:R' (R >= 1) or 'slant:R:G' (|G| <= 4), got 'cross:3'
     """
     if isinstance(windows, str) or not isinstance(windows, (tuple, list)) or not windows:
-        raise ValueError(f"windows must be a non-empty list of 'box:R' / 'guided:R', "
+        raise ValueError(f"windows must be a non-empty list of 'box:R' / 'guided:R' / 'slant:R:G', "
                          f"got {describe(windows)}")
     out = []
     for spec in windows:
-        kind, _, radius = str(spec).partition(":") if isinstance(spec, str) else ("", "", "")
-        if kind not in _KINDS or not radius.isdigit() or int(radius) < 1:
-            raise ValueError(f"windows must be 'box:R' or 'guided:R' with R an int >= 1, got {spec!r}")
-        out.append((kind, int(radius)))
+        parts = str(spec).split(":") if isinstance(spec, str) else []
+        kind = parts[0] if parts else ""
+        ok = kind in _KINDS and len(parts) == (3 if kind == "slant" else 2) and parts[1].isdigit()
+        gradient = 0.0
+        if ok and kind == "slant":
+            try:
+                gradient = float(parts[2])
+            except ValueError:
+                ok = False
+            ok = ok and math.isfinite(gradient) and abs(gradient) <= 4
+        if not ok or int(parts[1]) < (0 if kind == "box" else 1):
+            raise ValueError(f"windows must be {_WINDOW_HELP}, got {spec!r}")
+        out.append((kind, int(parts[1]), gradient))
     if len(set(out)) != len(out):
         raise ValueError(f"windows must not repeat a window, got {list(windows)!r}")
     return tuple(out)
+
+
+def window_name(spec: tuple) -> str:
+    """The text of one parsed window: ``("slant", 4, 0.5)`` as ``"slant:4:0.5"``, ``("box", 2, 0.0)`` as
+    ``"box:2"``."""
+    kind, radius, gradient = spec
+    return f"{kind}:{radius}:{gradient:g}" if kind == "slant" else f"{kind}:{radius}"
+
+
+def slant_shifts(radius: int, gradient: float) -> list[tuple[int, int]]:
+    """``(dy, s)`` for the rows ``dy = -R .. R`` of a slanted window: row ``y + dy`` is read at
+    disparity ``d + s``, ``s = round(G dy)`` (half away from zero)."""
+    return [(dy, int(math.copysign(math.floor(abs(gradient * dy) + 0.5), gradient * dy)))
+            for dy in range(-radius, radius + 1)]
+
+
+def slant(cost: np.ndarray, radius: int, gradient: float) -> np.ndarray:
+    """The box of radius R over a plane whose disparity grows by G per row: a window that is not
+    fronto-parallel.
+
+    Parameters
+    ----------
+    cost : (D, H, W) float ndarray
+    radius : int
+        The window is ``(2 R + 1)`` pixels square.
+    gradient : float
+        G, the disparity change per row down the image (a road seen by a level camera: about 0.5-1
+        px a row on KITTI near the car); 0 gives :func:`stereo_edu.ref.aggregate.box`.
+
+    Returns
+    -------
+    cost : (D, H, W) ndarray, the dtype of ``cost``
+        ``out[d, y, x] = mean over the window of cost[d + round(G dy), y + dy, x + dx]``, the
+        mean of the pixels that lie in the image and in the range ``0 .. D - 1``.
+
+    Notes
+    -----
+    A fronto-parallel box adds, for hypothesis d, the costs of d at every pixel of the window;
+    on a slanted surface the true disparity differs from row to row, so the box blurs the
+    minimum, and on KITTI's road, whose disparity grows by nearly a pixel a row, a window of
+    19 rows misses it by several.  This window reads each row at its own disparity (Bleyer et
+    al.'s slanted support windows, for one vertical slant): first the mean along the row, then
+    the rows added at their shifts.  A constant cost stays constant.
+
+    Examples
+    --------
+    >>> cost = np.ones((4, 3, 2))
+    >>> cost[1, 0], cost[2, 1], cost[3, 2] = 0, 0, 0            # d = 1, 2, 3 on rows 0, 1, 2
+    >>> slant(cost, 1, 1.0)[:, 1, 0].argmin(), slant(cost, 1, 0.0)[:, 1, 0].argmin()
+    (np.int64(2), np.int64(1))
+    """
+    cost = check_volume(cost)
+    D, H, W = cost.shape
+    k = min(radius, W - 1)
+    csum = np.concatenate([np.zeros((D, H, 1), cost.dtype), np.cumsum(cost, axis=2, dtype=cost.dtype)],
+                          axis=2)
+    x = np.arange(W)
+    lo, hi = np.maximum(x - k, 0), np.minimum(x + k, W - 1) + 1
+    row_mean = (csum[:, :, hi] - csum[:, :, lo]) / (hi - lo).astype(cost.dtype)          # (D, H, W)
+    total = np.zeros_like(row_mean)
+    count = np.zeros((D, H, 1), cost.dtype)
+    for dy, shift in slant_shifts(radius, gradient):
+        y0, y1 = max(0, -dy), min(H, H - dy)                                  # rows y with y + dy inside
+        d0, d1 = max(0, -shift), min(D, D - shift)                            # hypotheses with d + s inside
+        if y0 >= y1 or d0 >= d1:
+            continue
+        total[d0:d1, y0:y1] += row_mean[d0 + shift:d1 + shift, y0 + dy:y1 + dy]
+        count[d0:d1, y0:y1] += 1
+    return total / count
 
 
 def window_proposals(cost: np.ndarray, image: np.ndarray, windows=WINDOWS) -> np.ndarray:
@@ -79,7 +168,8 @@ def window_proposals(cost: np.ndarray, image: np.ndarray, windows=WINDOWS) -> np
     image : (H, W, 3) ndarray
         The left image (the guided filter's guide), uint8 or float in [0, 1].
     windows : sequence of str
-        ``"box:R"`` (:func:`stereo_edu.ref.aggregate.box`, radius R) and ``"guided:R"``
+        ``"box:R"`` (:func:`stereo_edu.ref.aggregate.box`, radius R; ``"box:0"`` is the cost
+        itself, for a cost that is already aggregated) and ``"guided:R"``
         (:func:`stereo_edu.ref.aggregate.guided`, radius R, eps :data:`GUIDED_EPS`).
 
     Returns
@@ -108,10 +198,15 @@ def window_proposals(cost: np.ndarray, image: np.ndarray, windows=WINDOWS) -> np
                          f"got {image.shape[:2]}")
     limit = min(cost.shape[1:]) - 1
     out = []
-    for kind, radius in specs:
+    for kind, radius, gradient in specs:
         r = max(1, min(radius, limit))
-        out.append(box(cost, radius=r) if kind == "box"
-                   else guided(cost, image, radius=r, eps=GUIDED_EPS, impl="plain"))
+        if kind == "box" and radius == 0:
+            out.append(cost)
+        elif kind == "slant":
+            out.append(slant(cost, radius, gradient))
+        else:
+            out.append(box(cost, radius=r) if kind == "box"
+                       else guided(cost, image, radius=r, eps=GUIDED_EPS, impl="plain"))
     return np.stack(out).astype(cost.dtype, copy=False)
 
 
@@ -211,3 +306,201 @@ def window_stream(params: dict[str, np.ndarray], cost: np.ndarray, image: np.nda
     if g.shape[0] != P.shape[0]:
         raise ValueError(f"params give {g.shape[0]} guidance channels for {P.shape[0]} windows")
     return fuse(P, g, "sum")
+
+
+def proposals_hwd(cost: np.ndarray, image: np.ndarray, windows=WINDOWS) -> np.ndarray:
+    """:func:`window_proposals` of a cost in the ``(H, W, D)`` layout, as ``(G, H, W, D)`` float32.
+
+    The layout of :func:`stereo_edu.ref.fused.ad_census_sgm_volume`: OpenCV's box filter takes a
+    float32 ``(H, W, D)`` array as an image of D channels (up to 128 a call), so each box is one
+    call per 128 hypotheses, with the windows cut by the border divided by their in-image count,
+    as :func:`stereo_edu.ref.box.box`.  A guided filter goes through the ``(D, H, W)`` layout
+    (:func:`stereo_edu.ref.guided.guided`).  Equal to :func:`window_proposals` to float32 rounding.
+
+    Examples
+    --------
+    >>> P = proposals_hwd(np.full((5, 6, 2), 0.5, np.float32), np.zeros((5, 6, 3)), ["box:0", "box:1"])
+    >>> P.shape, float(np.abs(P - 0.5).max()) < 1e-6
+    ((2, 5, 6, 2), True)
+    """
+    import cv2
+
+    from .box import window_count
+
+    if not isinstance(cost, np.ndarray) or cost.ndim != 3 or cost.dtype != np.float32:
+        raise ValueError(f"cost must be a float32 (H, W, D) array, got {describe(cost)}")
+    H, W, D = cost.shape
+    specs = parse_windows(windows)
+    limit = min(H, W) - 1
+    out = np.empty((len(specs), H, W, D), np.float32)
+    for g, (kind, radius, gradient) in enumerate(specs):
+        r = max(1, min(radius, limit))
+        if kind == "box" and radius == 0:
+            out[g] = cost
+        elif kind == "slant":
+            _slant_hwd(cost, radius, gradient, out[g])
+        elif kind == "box":
+            k, inv_count = 2 * r + 1, (1 / window_count((H, W), r)).astype(np.float32)[..., None]
+            for d0 in range(0, D, _CV_CHANNELS):       # OpenCV's Python binding takes <= 128 channels
+                part = cost if D <= _CV_CHANNELS else np.ascontiguousarray(cost[:, :, d0:d0 + _CV_CHANNELS])
+                summed = cv2.boxFilter(part, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
+                np.multiply(summed.reshape(H, W, -1), inv_count, out=out[g, :, :, d0:d0 + _CV_CHANNELS])
+        else:
+            plane = guided(np.ascontiguousarray(cost.transpose(2, 0, 1)), image, radius=r, eps=GUIDED_EPS)
+            out[g] = plane.transpose(1, 2, 0)
+    return out
+
+
+def _slant_hwd(cost: np.ndarray, radius: int, gradient: float, out: np.ndarray) -> None:
+    """:func:`slant` of an ``(H, W, D)`` float32 cost into ``out`` of its shape."""
+    import cv2
+
+    H, W, D = cost.shape
+    k = min(radius, W - 1)
+    inv = (1 / (np.minimum(np.arange(W) + k, W - 1) - np.maximum(np.arange(W) - k, 0) + 1)).astype(np.float32)
+    rows = np.empty_like(cost)
+    for d0 in range(0, D, _CV_CHANNELS):
+        part = cost if D <= _CV_CHANNELS else np.ascontiguousarray(cost[:, :, d0:d0 + _CV_CHANNELS])
+        summed = cv2.boxFilter(part, -1, (2 * k + 1, 1), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        np.multiply(summed.reshape(H, W, -1), inv[:, None], out=rows[:, :, d0:d0 + _CV_CHANNELS])
+    from .impl import available
+
+    if available():
+        from ._compiled.windows import slant_rows_hwd
+
+        dys, shifts = (np.array(v, np.int64) for v in zip(*slant_shifts(radius, gradient), strict=True))
+        slant_rows_hwd(rows, dys, shifts, out)
+        return
+    out[:] = 0
+    count = np.zeros((H, 1, D), np.float32)
+    for dy, shift in slant_shifts(radius, gradient):
+        y0, y1 = max(0, -dy), min(H, H - dy)
+        d0, d1 = max(0, -shift), min(D, D - shift)
+        if y0 >= y1 or d0 >= d1:
+            continue
+        out[y0:y1, :, d0:d1] += rows[y0 + dy:y1 + dy, :, d0 + shift:d1 + shift]
+        count[y0:y1, :, d0:d1] += 1
+    out /= count
+
+
+def confidence_hwd(proposals: np.ndarray) -> np.ndarray:
+    """:func:`confidence` of proposals in the ``(G, H, W, D)`` layout of :func:`proposals_hwd`:
+    ``(2 G, H, W)`` float32, by a compiled pass where Numba is installed.
+
+    Examples
+    --------
+    >>> confidence_hwd(np.array([3.0, 0.0, 1.0, 2.0, 0.5], np.float32).reshape(1, 1, 1, 5)).ravel()
+    array([0., 5.], dtype=float32)
+    """
+    from .impl import available
+
+    if not isinstance(proposals, np.ndarray) or proposals.ndim != 4 or proposals.dtype != np.float32:
+        raise ValueError(f"proposals must be a float32 (G, H, W, D) array, got {describe(proposals)}")
+    if available():
+        from ._compiled.windows import confidence_hwd as compiled
+
+        return compiled(proposals, np.float32(MARGIN_SCALE))
+    return confidence(np.ascontiguousarray(proposals.transpose(0, 3, 1, 2))).astype(np.float32)
+
+
+def fuse_wta_hwd(proposals: np.ndarray, weights: np.ndarray, fit: str | None = None):
+    """Both views' winners of the guidance-weighted sum of ``(G, H, W, D)`` proposals, and subpixel offsets.
+
+    Parameters
+    ----------
+    proposals : (G, H, W, D) float32 ndarray
+    weights : (G, H, W) float32 ndarray
+        The guidance, ``softmax`` over G at each pixel.
+    fit : {None, "parabola", "equiangular"}
+        The subpixel curve of :func:`stereo_edu.ref.disparity.subpixel`.
+
+    Returns
+    -------
+    disp_left, disp_right, offset : (H, W) float32 ndarrays
+        What :func:`stereo_edu.ref.disparity.wta_both_views` and the subpixel offset give on
+        ``sum_g weights[g] * P_g``; by a compiled pass that makes each row's sum and reads it at
+        once (no fused volume is written) where Numba is installed.
+
+    Examples
+    --------
+    >>> P = np.ones((2, 1, 3, 4), np.float32)
+    >>> P[0, 0, :, 1] = 0                                    # proposal 0 says d = 1, proposal 1 d = 2
+    >>> P[1, 0, :, 2] = 0
+    >>> w = np.array([0.8, 0.2], np.float32).reshape(2, 1, 1) * np.ones((2, 1, 3), np.float32)
+    >>> fuse_wta_hwd(P, w)[0]
+    array([[0., 1., 1.]], dtype=float32)
+    """
+    from .disparity import subpixel, subpixel_fit, wta_both_views
+    from .impl import available
+
+    fit = None if fit is None else subpixel_fit(fit)
+    if not isinstance(proposals, np.ndarray) or proposals.ndim != 4 or proposals.dtype != np.float32:
+        raise ValueError(f"proposals must be a float32 (G, H, W, D) array, got {describe(proposals)}")
+    if weights.shape != proposals.shape[:3] or weights.dtype != np.float32:
+        raise ValueError(f"weights must be float32 of shape {proposals.shape[:3]}, got {describe(weights)}")
+    if available():
+        from ._compiled.fused import FITS as CODES
+        from ._compiled.windows import fuse_wta_hwd as compiled
+
+        return compiled(proposals, weights, np.float32(1), CODES[fit])
+    fused = np.einsum("ghwd,ghw->dhw", proposals, weights).astype(np.float32)
+    disp, disp_right = wta_both_views(fused)
+    offset = subpixel(fused, disp, fit=fit) - disp if fit else np.zeros_like(disp)
+    return disp, disp_right, offset.astype(np.float32)
+
+
+def choice_loss(proposals: np.ndarray, guidance_weights: np.ndarray, disp_gt: np.ndarray,
+                tolerance: float = 1.0) -> float:
+    """How little of the guidance's weight lies on the proposals whose winner is right: a loss for the choice.
+
+    Parameters
+    ----------
+    proposals : (G, D, H, W) float ndarray
+        The windows of the cost (:func:`window_proposals`).
+    guidance_weights : (G, H, W) float ndarray
+        The guidance's softmax over them.
+    disp_gt : (H, W) ndarray
+        Ground truth; NaN, infinite, negative or ``>= D`` values mark pixels without one.
+    tolerance : float
+        A proposal is right at a pixel where its winner-take-all disparity lies within this of the truth.
+
+    Returns
+    -------
+    loss : float
+        The mean over the pixels where some proposals are right and some are not of
+        ``-log sum_g w_g [g is right]``; 0.0 where there is no such pixel.
+
+    Notes
+    -----
+    The pipeline reads the winner of the fused cost, and its refinements then judge it; what the
+    guidance must learn is which window to trust at each pixel, not the shape of a distribution
+    over disparities.  The soft-argmin's L1 loss and the likelihood loss both reward the smoothest
+    proposal nearly everywhere (on SGM's volume the guidance trained by them gives the guided filter
+    of radius 9 70 % of the weight, and KITTI's road loses); this one asks the guidance to put its
+    weight where a proposal is right, and is silent where all or none are.
+
+    Examples
+    --------
+    >>> P = np.ones((2, 3, 1, 2))
+    >>> P[0, 1], P[1, 2] = 0, 0                        # proposal 0 says d = 1, proposal 1 d = 2
+    >>> w = np.full((2, 1, 2), 0.5)
+    >>> round(choice_loss(P, w, np.array([[1.0, 2.0]])), 4)      # -log 0.5 at both pixels
+    0.6931
+    """
+    if not isinstance(proposals, np.ndarray) or proposals.ndim != 4:
+        raise ValueError(f"proposals must be a (G, D, H, W) array, got {describe(proposals)}")
+    G, D, H, W = proposals.shape
+    if not isinstance(guidance_weights, np.ndarray) or guidance_weights.shape != (G, H, W):
+        raise ValueError(f"guidance_weights must be a (G, H, W) = {(G, H, W)} array, "
+                         f"got {describe(guidance_weights)}")
+    gt = np.asarray(disp_gt, np.float64)
+    if gt.shape != (H, W):
+        raise ValueError(f"disp_gt must have shape (H, W) = {(H, W)}, got {gt.shape}")
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(gt) & (gt >= 0) & (gt < D)
+        right = np.abs(proposals.argmin(axis=1) - gt) < tolerance                 # (G, H, W)
+    informative = valid & right.any(axis=0) & ~right.all(axis=0)
+    if not informative.any():
+        return 0.0
+    mass = (guidance_weights * right).sum(axis=0)[informative]
+    return float(-np.log(np.maximum(mass, 1e-12)).mean())

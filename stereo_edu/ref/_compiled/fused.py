@@ -171,14 +171,15 @@ def _vertex(c_lo, c_0, c_hi, fit):
 
 
 @_jit
-def _wta_row(acc, other, scale, y, s, best_r, arg_r, disp_l, disp_r, offset, fit):
+def wta_row(acc, other, scale, y, s, best_r, arg_r, disp_l, disp_r, offset, fit, keep):
     """Row ``y`` of both views' argmin of ``(acc + other) * scale``: the two halves' sums of a row.
 
     ``s`` (D,) float32, ``best_r`` (W,) float32, ``arg_r`` (W,) int32 scratch; ties go to the
     smallest d, as ``np.argmin``.  The sums are non-negative, so their int32 bit patterns order
     them alike and the minimum over d is an integer reduction, which vectorises.  With ``fit``
     (:data:`FITS`), ``offset[y, x]`` gets the subpixel offset of the left view's winner: the
-    vertex of that curve through its neighbours' sums.
+    vertex of that curve through its neighbours' sums.  With ``keep`` the row's total goes back
+    into ``other`` (the stored row), so that the whole aggregated volume is left in the store.
     """
     W, D = acc.shape
     bits = s.view(np.int32)
@@ -187,6 +188,8 @@ def _wta_row(acc, other, scale, y, s, best_r, arg_r, disp_l, disp_r, offset, fit
     for x in range(W):
         for d in range(D):
             s[d] = (acc[x, d] + other[x, d]) * scale
+        if keep:
+            other[x, :] = s
         mn = bits[0]
         for d in range(1, D):
             mn = min(mn, bits[d])
@@ -208,7 +211,7 @@ def _wta_row(acc, other, scale, y, s, best_r, arg_r, disp_l, disp_r, offset, fit
 
 @_jit
 def _pass(words_l, words_r, image_l, image_r, table, invalid, mean_outside, use, p1, p2, grey, adaptive,
-          backward, i0, i1, rows, m, store, scale, disp_l, disp_r, offset, fit):
+          backward, i0, i1, rows, m, store, scale, disp_l, disp_r, offset, fit, keep):
     """Steps ``i0 .. i1 - 1`` of a pass (step i at row ``i``, or ``H - 1 - i`` for the backward one):
     the sum of four paths' L_r, ORDER[0:4] top down or ORDER[4:8] bottom up.
 
@@ -253,14 +256,15 @@ def _pass(words_l, words_r, image_l, image_r, table, invalid, mean_outside, use,
         if not add:                                 # no path of this half is used
             acc[:] = 0
         if combine:
-            _wta_row(acc, store[y], scale, y, s, best_r, arg_r, disp_l, disp_r, offset, fit)
+            wta_row(acc, store[y], scale, y, s, best_r, arg_r, disp_l, disp_r, offset, fit, keep)
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
 def sgm_wta(words_l, words_r, image_l, image_r, table, invalid, mean_outside, use, p1, p2, grey, adaptive,
-            scale, store, fit):
+            scale, store, fit, keep):
     """Winner-take-all disparities of both views, (H, W) float32 each, of ``scale * sum_r L_r``, and
     the subpixel offsets of the left view's by ``fit`` ((H, W) float32; :data:`FITS`, 0: zeros).
+    With ``keep``, ``store`` holds ``scale * sum_r L_r`` itself at the end, (H, W, D).
 
     The forward pass (top down) and the backward one (bottom up) run on two threads, each
     first to the middle row, storing its rows' sums into the (H, W, D) float32 ``store`` (the
@@ -279,7 +283,7 @@ def sgm_wta(words_l, words_r, image_l, image_r, table, invalid, mean_outside, us
         for h in numba.prange(2):
             i0, i1 = (0, middle[h]) if part == 0 else (middle[h], H)
             _pass(words_l, words_r, image_l, image_r, table, invalid, mean_outside, use, p1, p2, grey,
-                  adaptive, h == 1, i0, i1, rows[h], m[h], store, scale, disp_l, disp_r, offset, fit)
+                  adaptive, h == 1, i0, i1, rows[h], m[h], store, scale, disp_l, disp_r, offset, fit, keep)
     return disp_l, disp_r, offset
 
 

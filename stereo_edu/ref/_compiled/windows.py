@@ -1,0 +1,93 @@
+"""The learned windows on SGM's volume, compiled, in the (H, W, D) layout of the fused pass.
+
+:func:`stereo_edu.ref.fused.ad_census_sgm_volume` leaves SGM's aggregated cost in the (H, W, D)
+layout where each pixel's D costs are contiguous; OpenCV's box filter takes that as an image of
+D channels.  The two passes here stay in it: each proposal's confidence (best cost and margin,
+:func:`stereo_edu.ref.windows.confidence`), then the guidance-weighted sum of the proposals with
+both views' winner-take-all and the subpixel offset of :mod:`.fused`, row by row, so that the
+fused volume is never written.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from .fused import wta_row
+
+_jit = numba.njit(cache=True, nogil=True, fastmath={"nnan", "nsz"})
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def confidence_hwd(proposals, margin_scale):
+    """``(2 G, H, W)`` float32: each proposal's ``min_d P`` and ``margin_scale * (m2 - m1)``, ``m2`` the
+    lowest cost at least 2 hypotheses from the (first) arg-min, 0 where there is none; ``proposals``
+    ``(G, H, W, D)``."""
+    G, H, W, D = proposals.shape
+    out = np.zeros((2 * G, H, W), np.float32)
+    for y in numba.prange(H):
+        for g in range(G):
+            for x in range(W):
+                p = proposals[g, y, x]
+                best, arg = p[0], 0
+                for d in range(1, D):
+                    if p[d] < best:
+                        best, arg = p[d], d
+                second = np.inf
+                for d in range(D):
+                    if abs(d - arg) >= 2 and p[d] < second:
+                        second = p[d]
+                out[g, y, x] = best
+                if second < np.inf:
+                    out[G + g, y, x] = margin_scale * (second - best)
+    return out
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def fuse_wta_hwd(proposals, weights, scale, fit):
+    """Both views' winners and the left one's subpixel offsets of ``scale * sum_g weights[g] * P_g``.
+
+    ``proposals`` ``(G, H, W, D)`` float32, ``weights`` ``(G, H, W)`` float32; ``fit`` as
+    :data:`.fused.FITS`.  Each row's sum is made in a (W, D) scratch and read there by
+    :func:`.fused.wta_row`, so no fused volume is written.
+    """
+    G, H, W, D = proposals.shape
+    disp_l, disp_r = np.zeros((H, W), np.float32), np.zeros((H, W), np.float32)
+    offset = np.zeros((H, W), np.float32)
+    for y in numba.prange(H):
+        acc, zero = np.zeros((W, D), np.float32), np.zeros((W, D), np.float32)
+        s, best_r, arg_r = np.empty(D, np.float32), np.empty(W, np.float32), np.empty(W, np.int32)
+        for g in range(G):
+            for x in range(W):
+                w = weights[g, y, x]
+                for d in range(D):
+                    acc[x, d] += w * proposals[g, y, x, d]
+        wta_row(acc, zero, scale, y, s, best_r, arg_r, disp_l, disp_r, offset, fit, False)
+    return disp_l, disp_r, offset
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def slant_rows_hwd(rows, dys, shifts, out):
+    """``out[y, x, d]`` = the mean over ``k`` of ``rows[y + dys[k], x, d + shifts[k]]``, over the ``k`` whose
+    row and hypothesis lie inside: the vertical half of :func:`stereo_edu.ref.windows.slant`, whose
+    row means ``rows`` (H, W, D) are taken before."""
+    H, W, D = rows.shape
+    for y in numba.prange(H):
+        count = np.zeros(D, np.float32)
+        for x in range(W):
+            out[y, x, :] = 0
+        for k in range(len(dys)):
+            yy, s = y + dys[k], shifts[k]
+            if yy < 0 or yy >= H:
+                continue
+            d0, d1 = max(0, -s), min(D, D - s)
+            for d in range(d0, d1):
+                count[d] += 1
+            for x in range(W):
+                for d in range(d0, d1):
+                    out[y, x, d] += rows[yy, x, d + s]
+        for d in range(D):
+            count[d] = 1 / count[d]
+        for x in range(W):
+            for d in range(D):
+                out[y, x, d] *= count[d]
