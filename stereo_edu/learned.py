@@ -218,7 +218,8 @@ def ad_census_two_stream(left, right, max_disp: int, *, checkpoint=None, device:
 
 
 def sgm_windows_select(left, right, max_disp: int, *, checkpoint=None, subpixel="equiangular",
-                       lr_check: bool = False, lr_threshold: float = 1.0) -> np.ndarray:
+                       lr_check: bool = False, lr_threshold: float = 1.0,
+                       sgm_check: bool = False) -> np.ndarray:
     """The learned windows on SGM's volume, read by winner-take-all: ``"sgm+two-stream"``'s core.
 
     Parameters
@@ -235,6 +236,10 @@ def sgm_windows_select(left, right, max_disp: int, *, checkpoint=None, subpixel=
     lr_check, lr_threshold
         The left-right check on the same fused volume: the right view's winners are read from it
         (one pass gives both), no second run.
+    sgm_check : bool
+        With ``lr_check``, also drop the pixels that the same check drops on SGM's volume alone (the
+        best classical pipeline's own check): occlusions that the windows smooth into a consistent
+        mistake, which the fused volume's check keeps.  One more pass, over SGM's volume.
 
     Returns
     -------
@@ -261,6 +266,7 @@ def sgm_windows_select(left, right, max_disp: int, *, checkpoint=None, subpixel=
 
     fit = subpixel_fit(subpixel) if subpixel is not None else None
     lr_check = check_bool("lr_check", lr_check)
+    sgm_check = check_bool("sgm_check", sgm_check)
     lr_threshold = check_number("lr_threshold", lr_threshold, 0, lo_open=False, hint=" (pixels)")
     left, right = check_pair(left, right)
     if left.shape[2] != 3:
@@ -273,6 +279,10 @@ def sgm_windows_select(left, right, max_disp: int, *, checkpoint=None, subpixel=
                          f"got proposal_stream={config.proposal_stream!r}")
     volume = pipeline_sgm_cost(left, right, max_disp, layout="hwd")                      # (H, W, D)
     proposals = proposals_hwd(volume, left, config.windows)                              # (G, H, W, D)
+    if lr_check and sgm_check:                                   # SGM's own winners, both views
+        ones = np.ones((1, *volume.shape[:2]), np.float32)
+        sgm_left, sgm_right, _ = fuse_wta_hwd(volume[None], ones, None)
+        sgm_kept = ~np.isnan(lr_check_maps(sgm_left, sgm_right, threshold=lr_threshold))
     del volume
     features = confidence_hwd(proposals)                                                 # (2G, H, W)
     dtype = next(model.parameters()).dtype
@@ -283,6 +293,8 @@ def sgm_windows_select(left, right, max_disp: int, *, checkpoint=None, subpixel=
     disp, disp_right, offset = fuse_wta_hwd(proposals, weights, fit)
     if lr_check:
         disp = lr_check_maps(disp, disp_right, threshold=lr_threshold)
+        if sgm_check:
+            disp[~sgm_kept] = np.nan
     return disp + offset if fit else disp
 
 

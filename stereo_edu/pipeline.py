@@ -113,8 +113,10 @@ best_learned.lr_checked = True
 
 #: The learned windows on SGM's volume inside the best pipeline: ``sgm+two-stream`` read by
 #: winner-take-all with ``best-classical``'s subpixel fit and left-right check (on the same fused
-#: volume: one pass gives both views), then its speckle removal and filling.
-SGM_LEARNED = {"select": {"subpixel": "equiangular", "lr_check": True, "lr_threshold": 1.0},
+#: volume: one pass gives both views; a pixel that SGM's own check drops is dropped too), then its
+#: speckle removal and filling.  ``bench/tune_learned.py`` scores it on the training pool.
+SGM_LEARNED = {"select": {"subpixel": "equiangular", "lr_check": True, "lr_threshold": 1.0,
+                          "sgm_check": True},
                "refine": {"speckles": 100, "fill": True, "median_radius": 9}}
 
 
@@ -126,8 +128,10 @@ def learned_pipeline(left, right, max_disp: int, *, checkpoint=None) -> np.ndarr
     """
     from .learned import sgm_windows_select
 
+    checked = check_pair(left, right)[0]
+    _check_memory("sgm+two-stream", checked.shape[:2], check_max_disp(max_disp, checked.shape[1]))
     disp = sgm_windows_select(left, right, max_disp, checkpoint=checkpoint, **SGM_LEARNED["select"])
-    return refine(disp, check_pair(left, right)[0], **SGM_LEARNED["refine"])
+    return refine(disp, checked, **SGM_LEARNED["refine"])
 
 
 def cost_volume(left, right, max_disp: int, *, cost: str = "ad", outside: str = "worst",

@@ -35,7 +35,7 @@ SIZES = [(200, 300, 24), (420, 640, 48)]
     ("sgm", {"method": "sgm", "lr_check": True}), ("bilateral", {"method": "bilateral"}),
     ("cross", {"method": "cross"}), ("cross-sgm", {"method": "cross-sgm", "cost": "ad-census"}),
     ("fused", {"method": "sgm", "cost": "ad-census"}),
-    ("best-classical", {"method": "best-classical"}),
+    ("best-classical", {"method": "best-classical"}), ("sgm+two-stream", {"method": "sgm+two-stream"}),
 ])
 def test_classical_estimates_are_within_30_percent_of_the_measured_peak(moto, kind, kw):
     if kind == "fused" and not se.ref.impl.available():

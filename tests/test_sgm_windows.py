@@ -172,6 +172,11 @@ def test_the_hwd_path_equals_the_stages(checkpoint, rng):
         np.testing.assert_array_equal(np.isnan(disp), np.isnan(expected))
         close = np.abs(disp - expected)[~np.isnan(expected)] < 1e-3
         assert close.mean() > 0.995
+    both = sgm_windows_select(left, right, 12, checkpoint=checkpoint, lr_check=True, sgm_check=True)
+    sgm_only = fused.ad_census_sgm_select(left, right, 12, lr_check=True, **fused.PIPELINE_SGM)
+    expected = np.where(np.isnan(sgm_only), np.nan, sgm_windows_select(left, right, 12, checkpoint=checkpoint,
+                                                                        lr_check=True))
+    np.testing.assert_array_equal(both, expected)
     dense = se.match(left, right, 12, method="sgm+two-stream", checkpoint=checkpoint)
     np.testing.assert_array_equal(dense, sgm_windows_select(left, right, 12, checkpoint=checkpoint))
 
