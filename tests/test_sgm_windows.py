@@ -1,6 +1,8 @@
 """The learned windows on the best classical pipeline's SGM volume: the volume of the compiled pass,
 the identity and slanted windows, the (H, W, D) inference path against the stages, and the refusals."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -280,3 +282,87 @@ def test_a_run_with_the_choice_loss_on_sgms_volume(tmp_path):
     assert all(np.isfinite(row["loss"]) for row in result["history"])
     one, three = state(after_one), state(model)
     assert any(not np.allclose(one[k], three[k]) for k in one if k.startswith("aggregation.guidance."))
+
+
+# ---- the shipped network and the figures the documents quote
+
+
+ROOT = Path(__file__).resolve().parents[1]
+CARD_ROWS = {("tuning", "`learned_pipeline`"): ("tune", "learned"),
+             ("tuning", "`best-classical`"): ("tune", "best-classical"),
+             ("held back", "`learned_pipeline`"): ("held", "learned"),
+             ("held back", "`best-classical`"): ("held", "best-classical")}
+
+
+def _table_rows(text: str, first: str) -> list[list[str]]:
+    return [[c.strip().strip("*") for c in line.strip("|").split("|")] for line in text.splitlines()
+            if line.startswith(f"| {first}")]
+
+
+def test_the_model_card_holds_the_scores_of_its_json():
+    import json
+
+    scores = json.loads((ROOT / "data" / "checkpoints" / "sgm_windows.json").read_text())
+    card = (ROOT / "data" / "checkpoints" / "README.md").read_text()
+    section = card[card.index("## `sgm_windows.pt`"):card.index("## `census_two_stream.pt`")]
+    seen = 0
+    for row in _table_rows(section, "tuning") + _table_rows(section, "held back"):
+        if (row[0], row[1]) not in CARD_ROWS:
+            continue
+        part, method = CARD_ROWS[row[0], row[1]]
+        columns = [("eth3d", "bad1"), ("middlebury", "bad2"), ("kitti", "d1")]
+        for cell, (dataset, metric) in zip(row[2:], columns, strict=True):
+            value, ratio = cell.replace("*", "").replace("(", "").replace(")", "").split()
+            entry = scores[part][method]
+            assert float(value) == round(entry["scores"][dataset][metric], 2)
+            assert float(ratio) == round(entry["ratio"][dataset], 3)
+        seen += 1
+    assert seen == 4
+
+
+def test_the_readme_holds_the_bench_rows():
+    import json
+
+    rows = json.loads((ROOT / "data" / "checkpoints" / "best_pipelines.json").read_text())
+    readme = (ROOT / "README.md").read_text()
+    table = readme[readme.index("| pair | `learned_pipeline` |"):]
+    table = table[:table.index("\n\n")]
+    names = {"Motorcycle (scikit-image)": "motorcycle", "MiddEval3 Motorcycle Q": "Motorcycle",
+             "KITTI 2012 000000_10": "kitti2012/000000_10", "KITTI 2015 000046_10": "kitti2015/000046_10",
+             "Middlebury 2001 Tsukuba": "middlebury2001/tsukuba"}
+    methods = ["sgm+two-stream pipeline", "best-classical", "best-learned", "opencv-sgbm + fill"]
+    checked = 0
+    for line in table.splitlines()[2:]:
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        pair = names[cells[0].split(",")[0]]
+        for cell, method in zip(cells[1:], methods, strict=True):
+            value, seconds = cell.replace("*", "").replace("(", "").replace(" s)", "").split()
+            row = next(r for r in rows if r["pair"] == pair and r["method"] == method)
+            assert float(value) == row["value"]
+            assert abs(float(seconds) - row["warm_seconds"]) < 0.0051 + 0.005 * row["warm_seconds"]
+            checked += 1
+    assert checked == 20
+
+
+def test_the_shipped_network_is_the_recipes_and_scores_tsukuba_as_its_row():
+    import json
+    import sys
+
+    from stereo_edu.data.samples import iter_dataset
+    from stereo_edu.learned import SGM_CHECKPOINT
+    from stereo_edu.nn.model import load_checkpoint
+    from stereo_edu.pipeline import learned_pipeline
+
+    sys.path.insert(0, str(ROOT / "bench"))
+    from tune_learned import RECIPE
+
+    model, ckpt = load_checkpoint(SGM_CHECKPOINT)
+    train = ckpt["extra"]["train"]
+    for key, value in RECIPE.items():
+        assert train[key] == (list(value) if isinstance(value, tuple) else value), key
+    assert model.config.cost == "ad-census+sgm" and model.config.proposal_stream == "windows"
+    pair = next(s for s in iter_dataset(ROOT / "data" / "samples") if s.name == "middlebury2001/tsukuba")
+    rows = json.loads((ROOT / "data" / "checkpoints" / "best_pipelines.json").read_text())
+    row = next(r for r in rows if r["pair"] == pair.name and r["method"] == "sgm+two-stream pipeline")
+    disp = learned_pipeline(pair.left, pair.right, pair.max_disp)
+    assert round(se.evaluate(disp, pair.disp_gt, valid=pair.valid)["bad2"], 2) == row["value"]

@@ -1,0 +1,132 @@
+"""Train the learned windows on SGM's volume on the pool's tuning part, and score them on its held-back part.
+
+    python bench/tune_learned.py [--pool ../shared/real-train] [--seed 0] [--out runs/sgm_windows]
+                                 [--checkpoint FILE] [--json OUT]
+
+The split is ``bench/tune_classical.py``'s (the same seed, by scene, a third held back), so the
+learned pipeline is chosen and trained on the pairs that chose ``best-classical`` and judged on the
+pairs neither saw.  The tuning part is laid out as symbolic links in a temporary folder (the
+ETH3D and Middlebury scenes, the KITTI frames file by file), and ``stereo_edu.train`` reads it as
+three folders, each an equal share of the real crops: ETH3D, Middlebury 2014, KITTI 2015.
+
+1. **training** (skipped with ``--checkpoint``): :data:`RECIPE`, into ``--out``; the network is the
+   run's ``best.pt`` (the lowest held-out synthetic EPE).
+2. **scoring**: on both parts, each dataset by its benchmark's metric over every pixel with ground
+   truth, the learned pipeline (``sgm+two-stream`` with the left-right check on its own volume,
+   then speckles and filling: ``stereo_edu.pipeline.learned_pipeline``), ``best-classical`` and
+   OpenCV's SGBM + fill, with the ratios of the first two to the third.
+
+``--json`` writes the split, the recipe and every score (refused if the file exists).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from tune_classical import DATASETS, SGBM, load_pool, ratios, run  # noqa: E402
+
+import stereo_edu as se  # noqa: E402
+from stereo_edu.pipeline import learned_pipeline  # noqa: E402
+from stereo_edu.train import TrainConfig, train  # noqa: E402
+
+#: The training run: the guidance stream (width 32) over SGM's volume itself (``box:0``), boxes and
+#: guided filters of it, on the ``ad-census+sgm`` cost; real crops of the tuning part and synthetic pairs
+#: half and half; the choice loss (:func:`stereo_edu.ref.windows.choice_loss`: the pipeline reads the
+#: winner, and the guidance must learn which window's winner to trust).
+RECIPE = dict(steps=800, batch=4, crop=(128, 256), max_disp=64, cost="ad-census+sgm",
+              aggregation="two-stream", fusion="sum", proposal_stream="windows", guidance_width=32,
+              windows=("box:0", "box:1", "box:2", "box:4", "box:8", "guided:4", "guided:9"),
+              soft_argmin_radius=2, loss="choice", optimizer="adam", lr=1e-3, schedule="cosine",
+              val_every=200)
+
+
+def tuning_view(pool_dir: Path, split: dict, dest: Path) -> list[str]:
+    """The tuning part of the pool as symbolic links under ``dest``: a folder per dataset, for ``--real``."""
+    folders = []
+    for dataset, sub in (("eth3d", "eth3d"), ("middlebury", "middlebury2014")):
+        if dataset not in split:
+            continue
+        (dest / sub).mkdir(parents=True)
+        for name in split[dataset]["tune"]:
+            (dest / sub / name).symlink_to((pool_dir / sub / name).resolve())
+        folders.append(str(dest / sub))
+    frames = [n.split("/")[1] for n in split.get("kitti", {}).get("tune", []) if n.startswith("kitti2015/")]
+    if frames:
+        source = pool_dir / "kitti2015" / "training"
+        for layer in source.iterdir():
+            (dest / "kitti2015" / "training" / layer.name).mkdir(parents=True)
+            for f in layer.iterdir():
+                if f.stem in frames:
+                    (dest / "kitti2015" / "training" / layer.name / f.name).symlink_to(f.resolve())
+        folders.append(str(dest / "kitti2015" / "training"))
+    return folders
+
+
+def score(pool: dict, part: str, checkpoint: Path) -> dict:
+    """Per dataset and method: the mean metric, the summed seconds and the per-pair values."""
+    methods = {"learned": lambda s, md: learned_pipeline(s.left, s.right, md, checkpoint=checkpoint),
+               "best-classical": lambda s, md: se.match(s.left, s.right, md, method="best-classical"),
+               "sgbm-fill": lambda s, md: run(SGBM, s, md)[0]}
+    out = {m: {} for m in methods}
+    for dataset, parts in pool.items():
+        metric = DATASETS[dataset][1]
+        for method, fn in methods.items():
+            values, seconds = [], 0.0
+            for _, s, max_disp in parts[part]:
+                t = time.perf_counter()
+                disp = fn(s, max_disp)
+                seconds += time.perf_counter() - t
+                values.append(se.evaluate(disp, s.disp_gt, valid=s.valid)[metric])
+            out[method][dataset] = {metric: float(np.mean(values)), "seconds": seconds, "per_pair": values}
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--pool", default="../shared/real-train", type=Path)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/sgm_windows", type=Path, help="the training run's folder")
+    p.add_argument("--checkpoint", type=Path, help="score this network instead of training one")
+    p.add_argument("--json", type=Path, help="write the scores here (refused if it exists)")
+    args = p.parse_args()
+    if args.json and args.json.exists():
+        raise SystemExit(f"{args.json} exists: give another --json path or remove it")
+    pool = load_pool(args.pool, args.seed)
+    if not pool:
+        raise SystemExit(f"{args.pool}: no ETH3D, Middlebury 2014 or KITTI pairs")
+    split = {d: {k: [n for n, _, _ in v] for k, v in parts.items()} for d, parts in pool.items()}
+    checkpoint = args.checkpoint
+    if checkpoint is None:
+        with tempfile.TemporaryDirectory() as tmp:
+            real = tuning_view(args.pool, split, Path(tmp))
+            cfg = TrainConfig(**RECIPE, seed=args.seed, real=tuple(real))
+            train(cfg, args.out)
+        checkpoint = args.out / "best.pt"
+    given = f" --checkpoint {args.checkpoint}" if args.checkpoint else f" --seed {args.seed}"
+    report = {"command": "python bench/tune_learned.py" + given,
+              "recipe": RECIPE, "split": split}
+    for part in ("tune", "held"):
+        scores = score(pool, part, checkpoint)
+        base = scores["sgbm-fill"]
+        report[part] = {m: {"scores": v, "ratio": ratios(v, base)} for m, v in scores.items()}
+        print(f"{part}:")
+        for m, v in report[part].items():
+            print(f"  {m:15s} " + " ".join(f"{d} {v['scores'][d][DATASETS[d][1]]:.2f} ({v['ratio'][d]:.3f})"
+                                           for d in v["scores"]), flush=True)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=1) + "\n")
+        print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
