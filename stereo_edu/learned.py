@@ -49,9 +49,9 @@ CENSUS_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("census_windows.pt")
 #: :data:`CENSUS_CHECKPOINT`, trained by the same recipe on the AD-Census cost.
 AD_CENSUS_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("ad_census_windows.pt")
 
-#: The default checkpoint of ``"sgm+two-stream"`` and of ``best-learned``: the guidance stream choosing,
-#: per pixel, between the best classical pipeline's SGM volume itself and windows of it
-#: (``cost="ad-census+sgm"``, ``proposal_stream="windows"``; ``data/checkpoints/README.md``).
+#: The default checkpoint of ``"sgm+two-stream"`` and of :func:`stereo_edu.pipeline.learned_pipeline`: the
+#: guidance stream choosing, per pixel, between the best classical pipeline's SGM volume itself and
+#: windows of it (``cost="ad-census+sgm"``, ``proposal_stream="windows"``; ``data/checkpoints/README.md``).
 SGM_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("sgm_windows.pt")
 
 #: The paper's proposal stream (3x3x3 support) learned on the census cost: the default of
@@ -227,7 +227,7 @@ def sgm_windows_select(left, right, max_disp: int, *, checkpoint=None, subpixel=
     left, right : (H, W, 3) ndarray
         Rectified pair, uint8 or float in [0, 1].
     max_disp : int
-        Disparities ``0 .. max_disp - 1`` (at most 512).
+        Disparities ``0 .. max_disp - 1``.
     checkpoint : str or Path, optional
         A :func:`stereo_edu.nn.model.save_checkpoint` file with ``cost="ad-census+sgm"`` and
         ``proposal_stream="windows"``; by default :data:`SGM_CHECKPOINT`.
@@ -315,11 +315,12 @@ def sgm_two_stream(left, right, max_disp: int, *, checkpoint=None) -> np.ndarray
     -------
     disp : (H, W) float32 ndarray
         Dense: winner-take-all on the guidance-weighted sum of the windows, with the equiangular
-        subpixel fit (:func:`sgm_windows_select`); ``best-learned`` adds the refinements.
+        subpixel fit (:func:`sgm_windows_select`); :func:`stereo_edu.pipeline.learned_pipeline` adds
+        ``best-classical``'s refinements.
 
     Notes
     -----
-    The guidance stream of Yu et al. (Algorithm 1, steps 1-3, and Eq. (5) with the sum) choosing,
+    The guidance stream of Yu et al. (Algorithm 1; Eq. (5) with the guidance-weighted sum) choosing,
     at each pixel, between SGM's aggregated cost itself (``box:0``) and boxes and guided filters
     of it: SGM's paths decide along its scan lines, the windows add the 2-D support that its
     streaks lack, and the guidance learns where each helps from the image and from each

@@ -41,7 +41,7 @@ __all__ = ["eight_bit", "ad_census_8bit", "ad_census_sgm", "ad_census_sgm_select
 
 #: The cost and the SGM of the best classical pipeline (:data:`stereo_edu.pipeline.BEST_CLASSICAL`;
 #: ``tests/test_sgm_windows.py`` holds them equal): the cost ``"ad-census+sgm"`` of
-#: :class:`stereo_edu.ref.model.ModelConfig`, on which the learned windows of ``best-learned`` work.
+#: :class:`stereo_edu.ref.model.ModelConfig`, on which the learned windows of ``sgm+two-stream`` work.
 PIPELINE_SGM = {"radius": 3, "lambda_census": 0.15, "lambda_ad": 0.5, "p1": 0.819, "p2": 7.8312,
                 "adaptive_p2": True, "outside": "mean"}
 
