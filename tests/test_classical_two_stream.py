@@ -138,7 +138,8 @@ def test_old_checkpoints_without_the_cost_keys_still_load(tmp_path):
 
 
 def test_config_fields():
-    assert COSTS == ("learned", "ad", "census", "ad-census") and set(AGGREGATIONS) >= set(TWO_STREAM_MODES)
+    assert COSTS == ("learned", "ad", "census", "ad-census", "ad-census+sgm")
+    assert set(AGGREGATIONS) >= set(TWO_STREAM_MODES)
     for aggregation in AGGREGATIONS:                                 # every aggregation with every cost
         for cost in COSTS:
             ModelConfig(max_disp=16, cost=cost, aggregation=aggregation)
@@ -148,8 +149,10 @@ def test_config_fields():
 
 
 @pytest.mark.parametrize("fields, match", [
-    (dict(cost="zncc"), "cost must be one of 'learned', 'ad', 'census', 'ad-census', got 'zncc'"),
-    (dict(cost=None), "cost must be one of 'learned', 'ad', 'census', 'ad-census', got None"),
+    (dict(cost="zncc"), "cost must be one of 'learned', 'ad', 'census', 'ad-census', 'ad-census\\+sgm', "
+                        "got 'zncc'"),
+    (dict(cost=None), "cost must be one of 'learned', 'ad', 'census', 'ad-census', 'ad-census\\+sgm', "
+                      "got None"),
     (dict(census_radius=0, cost="census"), r"census_radius must be a positive integer \(3 gives a 7 x 7"),
     (dict(max_disp=7), "max_disp must be even"),
 ])

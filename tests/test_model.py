@@ -176,7 +176,8 @@ def test_config_round_trip_and_defaults():
     ("guided_eps", float("inf"), "guided_eps must be a positive finite number"),
     ("aggregation", "sgm", "aggregation must be one of 'two-stream', 'none', 'no-guidance', 'no-proposals', "
                            "'box', 'guided', got 'sgm'"),
-    ("cost", "zncc", "cost must be one of 'learned', 'ad', 'census', 'ad-census', got 'zncc'"),
+    ("cost", "zncc", "cost must be one of 'learned', 'ad', 'census', 'ad-census', 'ad-census\\+sgm', "
+                     "got 'zncc'"),
     ("census_radius", 0, "census_radius must be a positive integer"),
     ("fusion", "mean", "fusion must be one of 'max', 'sum', got 'mean'"),
 ])
