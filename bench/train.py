@@ -1,4 +1,4 @@
-"""Speed of a training step, before and after the changes of issue 15, against conv3d in the same run.
+"""Speed of a training step, before and after its speed-up, against conv3d in the same run.
 
     python bench/train.py [--repeat N] [--bf16] [--epe STEPS]
 
@@ -96,7 +96,7 @@ PLAIN_LAYER37 = (PhaseConvTranspose3d, "forward", nn.ConvTranspose3d.forward)
 
 
 def before():
-    """The training step as it ran before issue 15's changes (the docstring of this module)."""
+    """The training step as it ran before its speed-up (the docstring of this module)."""
     return _patched((nts.TwoStream, "_aggregate", _aggregate_as_before), (nts, "fuse", _fuse_one_at_a_time),
                     PLAIN_LAYER37, (strain, "make_optimizer", _adam_as_before))
 
