@@ -239,7 +239,8 @@ def sgm_windows_select(left, right, max_disp: int, *, checkpoint=None, subpixel=
     sgm_check : bool
         With ``lr_check``, also drop the pixels that the same check drops on SGM's volume alone (the
         best classical pipeline's own check): occlusions that the windows smooth into a consistent
-        mistake, which the fused volume's check keeps.  One more pass, over SGM's volume.
+        mistake, which the fused volume's check keeps.  SGM's winners come from the pass that makes
+        its volume, so this costs nothing more.
 
     Returns
     -------
@@ -277,12 +278,9 @@ def sgm_windows_select(left, right, max_disp: int, *, checkpoint=None, subpixel=
     if config.proposal_stream != "windows":
         raise ValueError(f"method 'sgm+two-stream' runs windows checkpoints (proposal_stream='windows'), "
                          f"got proposal_stream={config.proposal_stream!r}")
-    volume = pipeline_sgm_cost(left, right, max_disp, layout="hwd")                      # (H, W, D)
+    # SGM's volume (H, W, D) and its own winners of both views, which the compiled pass takes anyway
+    volume, sgm_left, sgm_right = pipeline_sgm_cost(left, right, max_disp, layout="hwd", winners=True)
     proposals = proposals_hwd(volume, left, config.windows)                              # (G, H, W, D)
-    if lr_check and sgm_check:                                   # SGM's own winners, both views
-        ones = np.ones((1, *volume.shape[:2]), np.float32)
-        sgm_left, sgm_right, _ = fuse_wta_hwd(volume[None], ones, None)
-        sgm_kept = ~np.isnan(lr_check_maps(sgm_left, sgm_right, threshold=lr_threshold))
     del volume
     features = confidence_hwd(proposals)                                                 # (2G, H, W)
     dtype = next(model.parameters()).dtype
@@ -293,8 +291,8 @@ def sgm_windows_select(left, right, max_disp: int, *, checkpoint=None, subpixel=
     disp, disp_right, offset = fuse_wta_hwd(proposals, weights, fit)
     if lr_check:
         disp = lr_check_maps(disp, disp_right, threshold=lr_threshold)
-        if sgm_check:
-            disp[~sgm_kept] = np.nan
+        if sgm_check:                                           # what SGM's own check drops too
+            disp[np.isnan(lr_check_maps(sgm_left, sgm_right, threshold=lr_threshold))] = np.nan
     return disp + offset if fit else disp
 
 

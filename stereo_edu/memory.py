@@ -38,12 +38,12 @@ MATCH_PEAK = {
     "cross": (2.0, 25), "cross-sgm": (4.0, 17), "fused": (1.0, 24), "best-classical": (1.0, 30),
     "opencv-sgbm": (0.0, 20),
     "two-stream": (7.0, 400), "census+two-stream": (15.5, 0), "ad-census+two-stream": (15.5, 0),
-    "best-learned": (15.5, 0), "sgm+two-stream": (12.0, 120),
+    "best-learned": (15.5, 0), "sgm+two-stream": (10.0, 120),
 }
 # "sgm+two-stream" (and pipeline.learned_pipeline): SGM's volume and its 7 windows in the (H, W, D)
-# layout, the guided filters' transposed copies; NumPy's peak as traced, 12.0 volumes + 65 planes at
-# 250x370 (32) and 500x741 (64), within 1 % at 200x300 (24) and 420x640 (48); the planes raised to 120
-# for the guidance stream's activations in torch, which tracemalloc does not see.
+# layout, and one (D, H, W) copy for the guided filters; NumPy's peak as traced is 10.0 volumes + 67
+# planes at 250x370 (32), 500x741 (64), 200x300 (24) and 420x640 (48), within 1 %; the planes raised to
+# 120 for the guidance stream's activations in torch, which tracemalloc does not see.
 # "two-stream" since its sum fusion makes no proposal volume (13 volumes + 241 planes before): the
 # resident size's growth as tests/test_memory.py measures it, 754, 811 and 1726 planes at 420x640
 # (max_disp 48), 500x741 (64) and 300x741 (192), fitted within 5 %.

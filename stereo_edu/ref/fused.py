@@ -33,7 +33,7 @@ from ..checks import check_bool, check_max_disp, check_number, check_pair, check
 from . import cost as _cost
 from . import sgm as _sgm
 from .disparity import lr_check as lr_check_maps
-from .disparity import subpixel_fit
+from .disparity import subpixel_fit, wta_both_views
 from .impl import available
 
 __all__ = ["eight_bit", "ad_census_8bit", "ad_census_sgm", "ad_census_sgm_select", "ad_census_sgm_volume",
@@ -181,12 +181,12 @@ def ad_census_sgm(left, right, max_disp: int, *, radius: int = 3, lambda_census:
 def ad_census_sgm_volume(left, right, max_disp: int, *, radius: int = 3, lambda_census: float = 0.3,
                          lambda_ad: float = 0.1, p1: float = _sgm.DEFAULT_P1, p2: float = _sgm.DEFAULT_P2,
                          paths=8, adaptive_p2: bool = False, outside: str = "worst",
-                         layout: str = "dhw") -> np.ndarray:
+                         layout: str = "dhw", winners: bool = False):
     """The aggregated volume of AD-Census and SGM by the compiled pass (8-bit images only).
 
     Parameters as :func:`ad_census_sgm`; ``layout`` ``"dhw"`` gives the library's ``(D, H, W)``,
     ``"hwd"`` the pass's own ``(H, W, D)`` (a transpose less: OpenCV's filters take it as an
-    image of D channels).
+    image of D channels); with ``winners``, both views' winners too, which the pass takes anyway.
 
     Returns
     -------
@@ -194,6 +194,8 @@ def ad_census_sgm_volume(left, right, max_disp: int, *, radius: int = 3, lambda_
         ``sgm(ad_census(left, right, ...), left, ...)`` (with ``outside="mean"``, of
         :func:`~stereo_edu.ref.cost.outside_mean` of the cost) to float32 rounding: the pass sums
         the paths in its own order.
+    disp_left, disp_right : (H, W) float32 ndarray, with ``winners``
+        As :func:`ad_census_sgm` gives them.
 
     Examples
     --------
@@ -206,9 +208,10 @@ def ad_census_sgm_volume(left, right, max_disp: int, *, radius: int = 3, lambda_
     """
     if layout not in ("dhw", "hwd"):
         raise ValueError(f"layout must be 'dhw' or 'hwd', got {layout!r}")
-    store = _sgm_wta(left, right, max_disp, None, radius, lambda_census, lambda_ad, p1, p2, paths,
-                     adaptive_p2, outside, keep=True)[3]
-    return np.ascontiguousarray(store.transpose(2, 0, 1)) if layout == "dhw" else store
+    disp_left, disp_right, _, store = _sgm_wta(left, right, max_disp, None, radius, lambda_census, lambda_ad,
+                                               p1, p2, paths, adaptive_p2, outside, keep=True)
+    volume = np.ascontiguousarray(store.transpose(2, 0, 1)) if layout == "dhw" else store
+    return (volume, disp_left, disp_right) if winners else volume
 
 
 def ad_census_sgm_select(left, right, max_disp: int, *, subpixel: bool | str | None = False,
@@ -244,8 +247,8 @@ def ad_census_sgm_select(left, right, max_disp: int, *, subpixel: bool | str | N
     return disp + offset if fit else disp
 
 
-def pipeline_sgm_volume(left: np.ndarray, right: np.ndarray, max_disp: int, *,
-                        layout: str = "dhw") -> np.ndarray:
+def pipeline_sgm_volume(left: np.ndarray, right: np.ndarray, max_disp: int, *, layout: str = "dhw",
+                        winners: bool = False):
     """The best classical pipeline's aggregated cost, :data:`PIPELINE_SGM`, of a checked pair.
 
     By the compiled pass (:func:`ad_census_sgm_volume`) where the pair is 8-bit float32 and Numba
@@ -262,6 +265,9 @@ def pipeline_sgm_volume(left: np.ndarray, right: np.ndarray, max_disp: int, *,
         Disparities ``0 .. max_disp - 1``.
     layout : {"dhw", "hwd"}
         ``(D, H, W)``, or ``(H, W, D)`` (the compiled pass's own, without a transpose).
+    winners : bool
+        Also return both views' winner-take-all disparities (:func:`stereo_edu.ref.disparity.wta_both_views`
+        of the volume): the compiled pass takes them on its way, the stages by one more pass.
 
     Examples
     --------
@@ -280,17 +286,20 @@ def pipeline_sgm_volume(left: np.ndarray, right: np.ndarray, max_disp: int, *,
     if (left.dtype == np.float32 and right.dtype == np.float32 and available()
             and eight_bit(left) is not None and eight_bit(right) is not None):
         return ad_census_sgm_volume(left, right, max_disp, radius=p["radius"], outside=p["outside"],
-                                    layout=layout, **cost_args, **sgm_args)
+                                    layout=layout, winners=winners, **cost_args, **sgm_args)
     volume = _cost.ad_census_volume(left, right, max_disp, p["radius"], **cost_args)
     if p["outside"] == "mean":
         volume = _cost.outside_mean(volume, inplace=True)
     volume = _sgm.sgm(volume, left, **sgm_args)
-    return np.ascontiguousarray(volume.transpose(1, 2, 0)) if layout == "hwd" else volume
+    views = wta_both_views(volume) if winners else ()
+    volume = np.ascontiguousarray(volume.transpose(1, 2, 0)) if layout == "hwd" else volume
+    return (volume, *views) if winners else volume
 
 
-def pipeline_sgm_cost(left: np.ndarray, right: np.ndarray, max_disp: int, *,
-                      layout: str = "dhw") -> np.ndarray:
-    """:func:`pipeline_sgm_volume` divided by ``1 + P2``, its bound: a cost in [0, 1] as the others.
+def pipeline_sgm_cost(left: np.ndarray, right: np.ndarray, max_disp: int, *, layout: str = "dhw",
+                      winners: bool = False):
+    """:func:`pipeline_sgm_volume` divided by ``1 + P2``, its bound: a cost in [0, 1] as the others
+    (``layout`` and ``winners`` as there).
 
     Each path's ``L_r`` is at most ``max C + P2`` (:func:`stereo_edu.ref.sgm.sgm`) and the costs
     are at most 1, so their mean over the paths lies in ``[0, 1 + P2]``.  Dividing by that bound
@@ -306,9 +315,10 @@ def pipeline_sgm_cost(left: np.ndarray, right: np.ndarray, max_disp: int, *,
     >>> bool(0 <= cost.min() and cost.max() <= 1)
     True
     """
-    volume = pipeline_sgm_volume(left, right, max_disp, layout=layout)
+    out = pipeline_sgm_volume(left, right, max_disp, layout=layout, winners=winners)
+    volume = out[0] if winners else out
     volume *= volume.dtype.type(1 / (1 + PIPELINE_SGM["p2"]))
-    return volume
+    return out
 
 
 def _sgm_wta(left, right, max_disp, fit, radius, lambda_census, lambda_ad, p1, p2, paths, adaptive_p2,

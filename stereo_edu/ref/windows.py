@@ -323,8 +323,6 @@ def proposals_hwd(cost: np.ndarray, image: np.ndarray, windows=WINDOWS) -> np.nd
     >>> P.shape, float(np.abs(P - 0.5).max()) < 1e-6
     ((2, 5, 6, 2), True)
     """
-    import cv2
-
     from .box import window_count
 
     if not isinstance(cost, np.ndarray) or cost.ndim != 3 or cost.dtype != np.float32:
@@ -333,6 +331,7 @@ def proposals_hwd(cost: np.ndarray, image: np.ndarray, windows=WINDOWS) -> np.nd
     specs = parse_windows(windows)
     limit = min(H, W) - 1
     out = np.empty((len(specs), H, W, D), np.float32)
+    dhw = None                                         # one transpose serves every guided filter
     for g, (kind, radius, gradient) in enumerate(specs):
         r = max(1, min(radius, limit))
         if kind == "box" and radius == 0:
@@ -340,30 +339,37 @@ def proposals_hwd(cost: np.ndarray, image: np.ndarray, windows=WINDOWS) -> np.nd
         elif kind == "slant":
             _slant_hwd(cost, radius, gradient, out[g])
         elif kind == "box":
-            k, inv_count = 2 * r + 1, (1 / window_count((H, W), r)).astype(np.float32)[..., None]
-            for d0 in range(0, D, _CV_CHANNELS):       # OpenCV's Python binding takes <= 128 channels
-                part = cost if D <= _CV_CHANNELS else np.ascontiguousarray(cost[:, :, d0:d0 + _CV_CHANNELS])
-                summed = cv2.boxFilter(part, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
-                np.multiply(summed.reshape(H, W, -1), inv_count, out=out[g, :, :, d0:d0 + _CV_CHANNELS])
+            _mean_hwd(cost, (r, r), (1 / window_count((H, W), r)).astype(np.float32)[..., None], out[g])
         else:
-            plane = guided(np.ascontiguousarray(cost.transpose(2, 0, 1)), image, radius=r, eps=GUIDED_EPS)
-            out[g] = plane.transpose(1, 2, 0)
+            dhw = np.ascontiguousarray(cost.transpose(2, 0, 1)) if dhw is None else dhw
+            out[g] = guided(dhw, image, radius=r, eps=GUIDED_EPS).transpose(1, 2, 0)
     return out
+
+
+def _mean_hwd(cost: np.ndarray, radii: tuple[int, int], inv_count: np.ndarray, out: np.ndarray) -> None:
+    """The window sums of an ``(H, W, D)`` float32 cost over ``(2 ry + 1) x (2 rx + 1)``, zeros outside,
+    times ``inv_count`` (broadcast over D), into ``out``: OpenCV's box filter, 128 channels a call
+    (the most its Python binding passes)."""
+    import cv2
+
+    H, W, D = cost.shape
+    ry, rx = radii
+    for d0 in range(0, D, _CV_CHANNELS):
+        part = cost if D <= _CV_CHANNELS else np.ascontiguousarray(cost[:, :, d0:d0 + _CV_CHANNELS])
+        summed = cv2.boxFilter(part, -1, (2 * rx + 1, 2 * ry + 1), normalize=False,
+                               borderType=cv2.BORDER_CONSTANT)
+        np.multiply(summed.reshape(H, W, -1), inv_count, out=out[:, :, d0:d0 + _CV_CHANNELS])
 
 
 def _slant_hwd(cost: np.ndarray, radius: int, gradient: float, out: np.ndarray) -> None:
     """:func:`slant` of an ``(H, W, D)`` float32 cost into ``out`` of its shape."""
-    import cv2
+    from .box import window_count
+    from .impl import available
 
     H, W, D = cost.shape
     k = min(radius, W - 1)
-    inv = (1 / (np.minimum(np.arange(W) + k, W - 1) - np.maximum(np.arange(W) - k, 0) + 1)).astype(np.float32)
-    rows = np.empty_like(cost)
-    for d0 in range(0, D, _CV_CHANNELS):
-        part = cost if D <= _CV_CHANNELS else np.ascontiguousarray(cost[:, :, d0:d0 + _CV_CHANNELS])
-        summed = cv2.boxFilter(part, -1, (2 * k + 1, 1), normalize=False, borderType=cv2.BORDER_CONSTANT)
-        np.multiply(summed.reshape(H, W, -1), inv[:, None], out=rows[:, :, d0:d0 + _CV_CHANNELS])
-    from .impl import available
+    rows = np.empty_like(cost)                                                    # the means along each row
+    _mean_hwd(cost, (0, k), (1 / window_count((1, W), k)).astype(np.float32).reshape(1, W, 1), rows)
 
     if available():
         from ._compiled.windows import slant_rows_hwd
@@ -436,7 +442,8 @@ def fuse_wta_hwd(proposals: np.ndarray, weights: np.ndarray, fit: str | None = N
     fit = None if fit is None else subpixel_fit(fit)
     if not isinstance(proposals, np.ndarray) or proposals.ndim != 4 or proposals.dtype != np.float32:
         raise ValueError(f"proposals must be a float32 (G, H, W, D) array, got {describe(proposals)}")
-    if weights.shape != proposals.shape[:3] or weights.dtype != np.float32:
+    if (not isinstance(weights, np.ndarray) or weights.shape != proposals.shape[:3]
+            or weights.dtype != np.float32):
         raise ValueError(f"weights must be float32 of shape {proposals.shape[:3]}, got {describe(weights)}")
     if available():
         from ._compiled.fused import FITS as CODES
@@ -449,7 +456,7 @@ def fuse_wta_hwd(proposals: np.ndarray, weights: np.ndarray, fit: str | None = N
     return disp, disp_right, offset.astype(np.float32)
 
 
-def choice_loss(proposals: np.ndarray, guidance_weights: np.ndarray, disp_gt: np.ndarray,
+def choice_loss(proposals: np.ndarray, guidance: np.ndarray, disp_gt: np.ndarray,
                 tolerance: float = 1.0) -> float:
     """How little of the guidance's weight lies on the proposals whose winner is right: a loss for the choice.
 
@@ -457,8 +464,8 @@ def choice_loss(proposals: np.ndarray, guidance_weights: np.ndarray, disp_gt: np
     ----------
     proposals : (G, D, H, W) float ndarray
         The windows of the cost (:func:`window_proposals`).
-    guidance_weights : (G, H, W) float ndarray
-        The guidance's softmax over them.
+    guidance : (G, H, W) float ndarray
+        The guidance's softmax over them (:func:`stereo_edu.ref.two_stream.guidance`).
     disp_gt : (H, W) ndarray
         Ground truth; NaN, infinite, negative or ``>= D`` values mark pixels without one.
     tolerance : float
@@ -474,9 +481,9 @@ def choice_loss(proposals: np.ndarray, guidance_weights: np.ndarray, disp_gt: np
     -----
     The pipeline reads the winner of the fused cost, and its refinements then judge it; what the
     guidance must learn is which window to trust at each pixel, not the shape of a distribution
-    over disparities.  The soft-argmin's L1 loss and the likelihood loss both reward the smoothest
-    proposal nearly everywhere (on SGM's volume the guidance trained by them gives the guided filter
-    of radius 9 70 % of the weight, and KITTI's road loses); this one asks the guidance to put its
+    over disparities.  The likelihood loss rewards the smoothest proposal nearly everywhere (on SGM's
+    volume the guidance trained by it gives the guided filter of radius 9 71 % of the weight, and
+    KITTI's road loses: ``data/checkpoints/README.md``); this one asks the guidance to put its
     weight where a proposal is right, and is silent where all or none are.
 
     Examples
@@ -490,9 +497,8 @@ def choice_loss(proposals: np.ndarray, guidance_weights: np.ndarray, disp_gt: np
     if not isinstance(proposals, np.ndarray) or proposals.ndim != 4:
         raise ValueError(f"proposals must be a (G, D, H, W) array, got {describe(proposals)}")
     G, D, H, W = proposals.shape
-    if not isinstance(guidance_weights, np.ndarray) or guidance_weights.shape != (G, H, W):
-        raise ValueError(f"guidance_weights must be a (G, H, W) = {(G, H, W)} array, "
-                         f"got {describe(guidance_weights)}")
+    if not isinstance(guidance, np.ndarray) or guidance.shape != (G, H, W):
+        raise ValueError(f"guidance must be a (G, H, W) = {(G, H, W)} array, got {describe(guidance)}")
     gt = np.asarray(disp_gt, np.float64)
     if gt.shape != (H, W):
         raise ValueError(f"disp_gt must have shape (H, W) = {(H, W)}, got {gt.shape}")
@@ -502,5 +508,5 @@ def choice_loss(proposals: np.ndarray, guidance_weights: np.ndarray, disp_gt: np
     informative = valid & right.any(axis=0) & ~right.all(axis=0)
     if not informative.any():
         return 0.0
-    mass = (guidance_weights * right).sum(axis=0)[informative]
+    mass = (guidance * right).sum(axis=0)[informative]
     return float(-np.log(np.maximum(mass, 1e-12)).mean())
