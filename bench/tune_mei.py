@@ -1,6 +1,7 @@
 """Mei et al.'s refinement steps as an option of the chosen presets, on the training pool's two parts.
 
-    python bench/tune_mei.py [--pool ../shared/real-train] [--seed 0] [--patchmatch] [--json OUT]
+    python bench/tune_mei.py [--pool ../shared/real-train] [--seed 0] [--patchmatch] [--reuse OLD]
+                             [--json OUT]
 
 A coordinate sweep of one more option from each setting ``bench/tune_classical.py`` chose (the
 presets of :data:`stereo_edu.pipeline.PRESETS`): ``mei=`` of ``se.match``, Mei et al.'s steps on the
@@ -11,8 +12,13 @@ as a ratio to OpenCV's SGBM + fill on the same pairs): on the tuning part, where
 the preset only if it lowers the preset's objective (the mean ratio for ``best-classical``, the
 dataset's ratio for ``best-classical:DATASET``, scored on that dataset alone), and on the held-back
 part, for the report.
+Mei et al.'s whole system (the ``mei-ad-census`` preset, scored first, on every dataset) and its
+variants are candidates of every other preset too: where one lowers a preset's objective on the
+tuning part, it replaces that preset.
 ``--patchmatch`` also scores ``method="patchmatch"`` at its defaults (minutes a pair).  ``--json``
-writes every score (refused if the file exists).
+writes every score (refused if the file exists); ``--reuse OLD`` takes the scores of OpenCV and of
+every setting that a sweep of the same pool and seed wrote into OLD from there (the scores are
+deterministic, the seconds are those of that run) and computes only the others.
 """
 
 from __future__ import annotations
@@ -29,6 +35,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from tune_classical import DATASETS, SGBM, load_pool, ratios, score, time_ratios  # noqa: E402
 
 from stereo_edu.pipeline import PRESETS  # noqa: E402
+
+#: Mei et al.'s whole system at their published values: a preset, and a candidate of the others.
+SYSTEM = "mei-ad-census"
 
 #: label -> the Mei steps a variant runs; with "subpixel" among them the preset's own fit is dropped.
 VARIANTS = {
@@ -54,10 +63,21 @@ def objective(name: str, ratio: dict) -> float:
     return ratio[dataset] if dataset in ratio else float(np.mean(list(ratio.values())))
 
 
+def key(setting: dict) -> str:
+    """A setting as one string, equal for equal settings whether read back from JSON or not."""
+    return json.dumps(setting, sort_keys=True, default=list)
+
+
+#: ``key(setting) -> {part: result}`` of an earlier sweep (``--reuse``).
+REUSED: dict[str, dict] = {}
+
+
 def scored(setting: dict, pool: dict, base: dict, label: str) -> dict:
     out = {}
     for part in ("tune", "held"):
-        result = score(setting, pool, part)
+        stored = REUSED.get(key(setting), {}).get(part)
+        result = ({d: stored[d] for d in pool} if stored and set(pool) <= set(stored)
+                  else score(setting, pool, part))
         out[part] = {"result": result, "ratio": ratios(result, base[part]),
                      "time_ratio": time_ratios(result, base[part])}
     shown = {part: " ".join(f"{d} {r:.3f}" for d, r in out[part]["ratio"].items()) for part in out}
@@ -70,6 +90,8 @@ def main() -> None:
     p.add_argument("--pool", default="../shared/real-train", type=Path)
     p.add_argument("--seed", type=int, default=0, help="the split's seed, as tune_classical.py's (0)")
     p.add_argument("--patchmatch", action="store_true", help="also score patchmatch (minutes a pair)")
+    p.add_argument("--reuse", type=Path,
+                   help="an earlier sweep's JSON (same pool and seed) to take scores from")
     p.add_argument("--json", type=Path, help="write every score here (refused if it exists)")
     args = p.parse_args()
     if args.json and args.json.exists():
@@ -77,19 +99,32 @@ def main() -> None:
     pool = load_pool(args.pool, args.seed)
     if not pool:
         raise SystemExit(f"{args.pool}: no ETH3D, Middlebury 2014 or KITTI pairs")
-    base = {part: score(SGBM, pool, part) for part in ("tune", "held")}
+    old = json.loads(args.reuse.read_text()) if args.reuse else None
+    if old and old["seed"] != args.seed:
+        raise SystemExit(f"--reuse {args.reuse}: its seed is {old['seed']}, not {args.seed}")
+    for row in old["rows"] if old else []:
+        REUSED.setdefault(key(row["setting"]), {}).update({p: row[p]["result"] for p in ("tune", "held")})
+    base = old["sgbm_fill"] if old else {part: score(SGBM, pool, part) for part in ("tune", "held")}
     rows, chosen = [], {}
-    presets = {name: preset for name, preset in PRESETS.items() if name != "best-classical:accurate"}
-    for name, preset in presets.items():          # :accurate is the default's setting
+    names = [SYSTEM] + [n for n in PRESETS if n not in (SYSTEM, "best-classical:accurate")]
+    for name in names:                            # :accurate is the default's setting
+        preset = PRESETS[name]
         dataset = name.partition(":")[2]
         part_pool = {dataset: pool[dataset]} if dataset in pool else pool    # a dataset's preset: its own
         part_base = {k: {d: v[d] for d in part_pool} for k, v in base.items()}
         own = scored(preset, part_pool, part_base, name)
         rows.append({"preset": name, "variant": "as chosen", "setting": preset, **own})
         best = ("as chosen", own)
+        candidates = []
         for label, steps in VARIANTS.items():
+            if steps is True and preset["params"].get("mei") is True:
+                continue                              # all five is the preset as chosen
             row = scored(with_mei(preset, steps), part_pool, part_base, f"{name} {label}")
             rows.append({"preset": name, "variant": label, "setting": with_mei(preset, steps), **row})
+            candidates.append((label, row))
+        if name != SYSTEM:                            # the system's rows, scored on every dataset
+            candidates += [(f"{SYSTEM}: {r['variant']}", r) for r in rows if r["preset"] == SYSTEM]
+        for label, row in candidates:
             if objective(name, row["tune"]["ratio"]) < objective(name, best[1]["tune"]["ratio"]):
                 best = (label, row)
         chosen[name] = best[0]

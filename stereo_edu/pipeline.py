@@ -69,6 +69,15 @@ PRESETS = {
         **_DEFAULT, "cost_params": {**_DEFAULT["cost_params"], "lambda_census": 0.6},
         "params": {**_DEFAULT["params"], "lr_threshold": 2.0, "speckles": 200},
     },
+    # Mei et al.'s whole AD-Census system at their published values, nothing chosen here: the cost
+    # (a 9x9 census, the square nearest their 9x7, with their lambdas as fractions of its range),
+    # their crosses and scanline optimisation (``cross-scanline``'s defaults) and all five steps of
+    # their refinement, which leave no hole.
+    "mei-ad-census": {
+        "cost": "ad-census", "method": "cross-scanline",
+        "cost_params": {"radius": 4, "lambda_census": 30 / 62, "lambda_ad": 10 / 255},
+        "params": {"outside": "mean", "mei": True},
+    },
 }
 #: The robust default: ``se.match(..., method="best-classical")``.
 BEST_CLASSICAL = PRESETS["best-classical"]
@@ -90,14 +99,19 @@ def _preset_matcher(name: str):
 #: The peak of ``se.match`` with a preset, by the method it runs (the fused pass where that is SGM),
 #: refinements included, as ``python bench/memory.py`` measures it (its own ``se.match`` checks the
 #: memory of the method it runs, so the row of a preset is for ``stereo_edu.memory`` alone).
-_PRESET_PEAK = {"fused": (1.0, 30), "cross-sgm": (4.0, 21)}
+_PRESET_PEAK = {"fused": (1.0, 30), "cross-sgm": (4.0, 21), "cross-scanline": (3.0, 16)}
+
+#: The chapters that print a checked row of a preset: chapter 02 those of the search.
+_PRESET_CHAPTERS = {"best-classical": ("02_cost_aggregation", "07_evaluation"),
+                    "mei-ad-census": ("03_disparity_computation",)}
 
 for _name, _preset in PRESETS.items():
     registry.register_matcher(
         _name, cost=_preset["cost"], preset=True,
-        chapters=("02_cost_aggregation", *(("07_evaluation",) if _name == "best-classical" else ())),
+        chapters=_PRESET_CHAPTERS.get(_name, ("02_cost_aggregation",)),
         peak=_PRESET_PEAK["fused" if _preset["method"] == "sgm" else _preset["method"]],
-        lr_checked=_preset["params"].get("lr_check", False),      # se.match refuses a second check
+        # Mei's first step is a left-right check too; se.match refuses a second one.
+        lr_checked=bool(_preset["params"].get("lr_check") or _preset["params"].get("mei")),
     )(_preset_matcher(_name))
 
 #: PatchMatch Stereo (slanted support windows): its own cost, search, left-right check and filling.

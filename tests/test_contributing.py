@@ -283,7 +283,7 @@ def test_every_cost_of_the_table_keeps_the_contract(rng, name):
 # A new classical aggregation ------------------------------------------------------------------------
 
 #: The methods that compute in float32 whatever the cost's dtype, as the page names them.
-FLOAT32_ALWAYS = {"bilateral", "cross", "cross-sgm"}
+FLOAT32_ALWAYS = {"bilateral", "cross", "cross-sgm", "cross-scanline"}
 
 
 TOY = '''

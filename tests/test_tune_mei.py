@@ -55,16 +55,18 @@ def test_the_objective_is_the_searchs(sweep):
 
 
 @pytest.mark.skipif(not SWEEP.is_file(), reason="data/presets/tune_mei.json is written by bench/tune_mei.py")
-def test_the_presets_are_the_sweeps_choices():
+def test_the_presets_are_the_sweeps_choices(sweep):
     done = json.loads(SWEEP.read_text())
+    assert set(done["chosen"]) == set(PRESETS) - {"best-classical:accurate"}
     for name, variant in done["chosen"].items():
-        steps = None if variant == "as chosen" else done_steps(done, name, variant)
-        assert PRESETS[name]["params"].get("mei") == steps, name
-        tuned = [r for r in done["rows"] if r["preset"] == name and r["variant"] == variant]
-        assert len(tuned) == 1
+        source, label = name, variant                        # a variant of the preset, or of Mei's system
+        if variant.startswith(f"{sweep.SYSTEM}: "):
+            source, label = sweep.SYSTEM, variant.partition(": ")[2]
+        tuned = [r for r in done["rows"] if r["preset"] == source and r["variant"] == label]
+        assert len(tuned) == 1, (name, variant)
+        assert sweep.key(PRESETS[name]) == sweep.key(tuned[0]["setting"]), name
 
 
-def done_steps(done: dict, name: str, variant: str):
-    row = next(r for r in done["rows"] if r["preset"] == name and r["variant"] == variant)
-    steps = row["setting"]["params"]["mei"]
-    return tuple(steps) if isinstance(steps, list) else steps
+def test_a_reused_setting_is_found_whatever_json_made_of_its_tuples(sweep):
+    setting = sweep.with_mei(PRESETS["best-classical"], ("outliers", "voting"))
+    assert sweep.key(json.loads(json.dumps(setting))) == sweep.key(setting)

@@ -6,8 +6,8 @@ constant cost stays constant; each lives in its own module of :mod:`stereo_edu.r
 the CLI and the chapters read the names.  Windows are cut at the image border and averaged
 over their in-image part.  Methods take ``(cost, left, right=None, *, options...)`` with the
 images float32 ``(H, W, C)`` in [0, 1]; the result is float64 if ``cost`` is, float32
-otherwise, but for :func:`bilateral`, :func:`cross` and :func:`cross_sgm`, which compute in
-float32 and return float32 whatever the cost's dtype.  A new method: its own module here, its
+otherwise, but for :func:`bilateral`, :func:`cross`, :func:`cross_sgm` and :func:`cross_scanline`, which
+compute in float32 and return float32 whatever the cost's dtype.  A new method: its own module here, its
 row in :data:`METHODS` and its test (``CONTRIBUTING.md``).
 """
 
@@ -21,10 +21,11 @@ from .box import BOX_IMPLS, box, box_sum, window_count
 from .cross import cross
 from .cross_sgm import cross_sgm
 from .guided import GUIDED_IMPLS, guided
+from .scanline import cross_scanline, scanline
 from .sgm import sgm
 
 __all__ = ["METHODS", "Aggregation", "BOX_IMPLS", "GUIDED_IMPLS", "window_count", "box_sum", "box", "guided",
-           "bilateral", "cross", "cross_sgm", "sgm"]
+           "bilateral", "cross", "cross_sgm", "scanline", "cross_scanline", "sgm"]
 
 
 class Aggregation(NamedTuple):
@@ -53,4 +54,6 @@ METHODS = {
     "guided": Aggregation(guided, (2.0, 64), {}, _BOOK),
     "sgm": Aggregation(sgm, (3.0, 17), {"lr_check": True}, _BOOK),
     "cross-sgm": Aggregation(cross_sgm, (4.0, 17), {"cost": "ad-census"}, ("07_evaluation",)),
+    "scanline": Aggregation(scanline, (2.0, 10), {"cost": "ad-census"}, ()),
+    "cross-scanline": Aggregation(cross_scanline, (3.0, 10), {"cost": "ad-census"}, ()),
 }
