@@ -113,6 +113,33 @@ def test_a_slanted_plane_is_recovered():
     assert np.mean(np.abs(disp - disp_gt)[inner]) < 0.1
 
 
+def test_fronto_parallel_planes_stay_flat_and_equal_the_reference():
+    rng = np.random.default_rng(5)
+    left, right, _ = _warped_pair(rng, 8, 12, (0.1, 0.05, 2.5))
+    views = pm._views(*check_pair(left, right))
+    planes, costs = pm._search(views, 6, 2, 10.0, (0.9, 10.0, 2.0), 2, 3, slant=0.0)
+    planes_c, costs_c = cpm.search(views[0][0], views[0][1], views[1][0], views[1][1], 6, 2, 10.0, 0.9,
+                                   10.0, 2.0, 2, 3, pm.REFINE_DRAW, 0.0)
+    assert np.all(planes[..., :2] == 0) and np.all(planes_c[..., :2] == 0)       # a = b = 0 everywhere
+    # Flat planes tie where every match falls outside the other view (the right view's last 6 columns
+    # at max_disp 6), and a tie goes either way with the sums' rounding: compared where they do not.
+    for view, cols in ((0, slice(None)), (1, slice(0, -6))):
+        np.testing.assert_allclose(planes_c[view][:, cols], planes[view][:, cols], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(costs_c[view][:, cols], costs[view][:, cols], rtol=1e-9, atol=1e-9)
+    kw = dict(radius=2, iterations=2, slanted=False)
+    np.testing.assert_allclose(pm.patchmatch(left, right, 6, impl="compiled", **kw),
+                               pm.patchmatch(left, right, 6, impl="numpy", **kw), rtol=0, atol=1e-5)
+
+
+def test_a_slant_costs_fronto_parallel_windows_what_planes_recover():
+    rng = np.random.default_rng(2)
+    left, right, disp_gt = _warped_pair(rng, 40, 64, (0.15, 0.0, 3.0))     # 0.15 px more per column
+    inner = (slice(6, -6), slice(16, -6))
+    err = {s: np.abs(pm.patchmatch(left, right, 16, radius=8, slanted=s) - disp_gt)[inner].mean()
+           for s in (True, False)}
+    assert err[True] < 0.1 < err[False]
+
+
 def test_fill_takes_the_lower_of_the_two_neighbours_planes():
     planes = np.zeros((2, 6, 3))
     planes[:, 0] = (0.0, 0.0, 3.0)               # left neighbour: d = 3
@@ -161,6 +188,7 @@ _PAIR = np.zeros((6, 10, 3), np.uint8)
     (dict(seed=-3), r"seed must be an integer in 0..2\*\*63 - 1, got -3"),
     (dict(lr_tolerance=-1), r"lr_tolerance must be a number >= 0 \(pixels\), got -1"),
     (dict(plane_fill="yes"), "plane_fill must be True or False, got 'yes'"),
+    (dict(slanted=1), "slanted must be True or False, got 1"),
     (dict(impl="fast"), "impl must be one of 'auto', 'compiled', 'numpy', got 'fast'"),
 ])
 def test_bad_inputs_are_named(kw, match):

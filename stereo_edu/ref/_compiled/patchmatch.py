@@ -133,7 +133,7 @@ def _consider(best, a, b, c, y, x, wts, box, views, view, max_disp, params):
 
 @_jit
 def _improve(planes, costs, matches, views, view, y, x, iteration, seed, max_disp, steps, r, gamma, params,
-             draw0):
+             draw0, slant):
     """Spatial propagation, view propagation and plane refinement at one pixel (the reference's order)."""
     H, W = costs.shape[1], costs.shape[2]
     wts = np.empty((2 * r + 1, 2 * r + 1))
@@ -153,7 +153,7 @@ def _improve(planes, costs, matches, views, view, y, x, iteration, seed, max_dis
         k = 1 + (1 - 2 * view) * p[0]
         if k > 0.1:
             _consider(best, p[0] / k, p[1] / k, p[2] / k, y, x, wts, box, views, view, max_disp, params)
-    dz, dn = max_disp / 2, 1.0
+    dz, dn = max_disp / 2, slant                      # slant 0: the normal stays (0, 0, 1)
     for s in range(steps):
         a, b, c = best[0], best[1], best[2]
         z, norm = a * x + b * y + c, math.sqrt(a * a + b * b + 1)
@@ -173,7 +173,7 @@ def _improve(planes, costs, matches, views, view, y, x, iteration, seed, max_dis
 
 
 @_pjit
-def _initial(planes, costs, views, max_disp, seed, r, gamma, params):
+def _initial(planes, costs, views, max_disp, seed, r, gamma, params, slant):
     """Random planes (the reference's draws) and their costs, every pixel of both views."""
     _, H, W, _ = planes.shape
     alpha, tau_col, tau_grad = params
@@ -185,7 +185,8 @@ def _initial(planes, costs, views, max_disp, seed, r, gamma, params):
                 u0 = uniform(seed, view, 0, y, x, 0)
                 u1 = uniform(seed, view, 0, y, x, 1)
                 u2 = uniform(seed, view, 0, y, x, 2)
-                a, b, c = _plane_from_normal(x, y, u0 * (max_disp - 1), 2 * u1 - 1, 2 * u2 - 1, 1.0)
+                a, b, c = _plane_from_normal(x, y, u0 * (max_disp - 1), (2 * u1 - 1) * slant,
+                                             (2 * u2 - 1) * slant, 1.0)
                 planes[view, y, x, 0], planes[view, y, x, 1], planes[view, y, x, 2] = a, b, c
                 y0, y1, x0, x1 = _weights(colours[view], y, x, r, gamma, wts)
                 costs[view, y, x] = _cost(a, b, c, wts, y, y0, y1, x0, x1, feats[view], feats[1 - view],
@@ -210,7 +211,8 @@ def _view_matches(planes_o, costs_o, view):
 
 
 @_pjit
-def _pass(planes, costs, matches, views, view, iteration, seed, max_disp, steps, r, gamma, params, draw0):
+def _pass(planes, costs, matches, views, view, iteration, seed, max_disp, steps, r, gamma, params, draw0,
+          slant):
     """One view's pass, an anti-diagonal at a time (reversed in odd iterations), its pixels in parallel."""
     H, W = costs.shape[1], costs.shape[2]
     for k in range(H + W - 1):
@@ -219,11 +221,11 @@ def _pass(planes, costs, matches, views, view, iteration, seed, max_disp, steps,
         for i in numba.prange(yhi - ylo + 1):
             y = ylo + i
             _improve(planes, costs, matches, views, view, y, diag - y, iteration, seed, max_disp, steps, r,
-                     gamma, params, draw0)
+                     gamma, params, draw0, slant)
 
 
 def search(colour_l, grad_l, colour_r, grad_r, max_disp, radius, gamma, alpha, tau_col, tau_grad,
-           iterations, seed, draw0):
+           iterations, seed, draw0, slant=1.0):
     """The planes ``(2, H, W, 3)`` and costs ``(2, H, W)`` of both views, as the reference's ``_search``.
 
     Parameters
@@ -247,6 +249,8 @@ def search(colour_l, grad_l, colour_r, grad_r, max_disp, radius, gamma, alpha, t
         Seeds :func:`uniform`.
     draw0 : int
         The counter ``k`` of a refinement step's first draw (the reference's ``REFINE_DRAW``).
+    slant : float
+        1 for slanted planes; 0 keeps every normal at ``(0, 0, 1)`` (fronto-parallel windows).
     """
     H, W = grad_l.shape
     colours = np.stack([colour_l, colour_r])                                  # (2, H, W, C)
@@ -258,12 +262,12 @@ def search(colour_l, grad_l, colour_r, grad_r, max_disp, radius, gamma, alpha, t
     while dz >= 0.1:
         dz, steps = dz / 2, steps + 1
     planes, costs = np.empty((2, H, W, 3)), np.empty((2, H, W))
-    _initial(planes, costs, views, max_disp, seed, radius, gamma, params)
+    _initial(planes, costs, views, max_disp, seed, radius, gamma, params, float(slant))
     for iteration in range(iterations):
         for view in range(2):
             matches = _view_matches(planes[1 - view], costs[1 - view], view)
             _pass(planes, costs, matches, views, view, iteration, seed, max_disp, steps, radius, gamma,
-                  params, draw0)
+                  params, draw0, float(slant))
     return planes, costs
 
 

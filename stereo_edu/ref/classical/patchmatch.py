@@ -208,15 +208,16 @@ def from_other_view(plane, view: int):
     return (a / k, b / k, c / k) if k > 0.1 else None
 
 
-def _initial_planes(H: int, W: int, max_disp: int, seed: int, view: int) -> np.ndarray:
+def _initial_planes(H: int, W: int, max_disp: int, seed: int, view: int, slant: float = 1.0) -> np.ndarray:
     """A random plane per pixel: its disparity uniform in ``[0, max_disp - 1]`` and its slopes
     ``a, b`` uniform in ``[-1, 1]`` (the normal ``(-a, -b, 1)``; the paper draws a random unit
-    normal, this bound on the slant is our choice)."""
+    normal, this bound on the slant is our choice), times ``slant`` (0: fronto-parallel)."""
     planes = np.empty((H, W, 3))                                   # (H, W, [a, b, c])
     for y in range(H):
         for x in range(W):
             u = [uniform(seed, view, 0, y, x, k) for k in range(3)]
-            planes[y, x] = plane_from_normal(x, y, u[0] * (max_disp - 1), 2 * u[1] - 1, 2 * u[2] - 1, 1.0)
+            planes[y, x] = plane_from_normal(x, y, u[0] * (max_disp - 1), (2 * u[1] - 1) * slant,
+                                             (2 * u[2] - 1) * slant, 1.0)
     return planes
 
 
@@ -262,9 +263,10 @@ class _Pixel:
 
     def refine(self, iteration: int) -> None:
         """Plane refinement: ``z0 + dz`` and ``n + dn`` with ``dz, dn`` uniform in ``[-dz_max, dz_max]``
-        and ``[-dn_max, dn_max]^3``, from ``max_disp / 2`` and 1, halved at each step."""
+        and ``[-dn_max, dn_max]^3``, from ``max_disp / 2`` and 1 (0 for fronto-parallel planes: the
+        normal stays ``(0, 0, 1)``), halved at each step."""
         s, x, y = self.s, self.x, self.y
-        dz, dn = s.max_disp / 2, 1.0
+        dz, dn = s.max_disp / 2, s.slant
         for step in range(s.steps):
             a, b, c = self.plane
             z, norm = a * x + b * y + c, math.sqrt(a * a + b * b + 1)
@@ -280,12 +282,13 @@ class _Pixel:
             dz, dn = dz / 2, dn / 2
 
 
-def _search(views, max_disp: int, radius: int, gamma: float, params, iterations: int, seed: int):
+def _search(views, max_disp: int, radius: int, gamma: float, params, iterations: int, seed: int,
+            slant: float = 1.0):
     """The planes of both views, ``(2, H, W, 3)``, and their costs ``(2, H, W)``: a loop over pixels."""
     H, W = views[0][1].shape
     state = SimpleNamespace(views=views, max_disp=max_disp, radius=radius, gamma=gamma, params=params,
-                            seed=seed, steps=refinement_steps(max_disp))
-    state.planes = np.stack([_initial_planes(H, W, max_disp, seed, view) for view in (0, 1)])
+                            seed=seed, steps=refinement_steps(max_disp), slant=slant)
+    state.planes = np.stack([_initial_planes(H, W, max_disp, seed, view, slant) for view in (0, 1)])
     state.costs = np.zeros((2, H, W))
     for view in (0, 1):
         for y in range(H):
@@ -396,7 +399,8 @@ def _check(max_disp, W, radius, alpha, gamma, tau_col, tau_grad, iterations, see
 
 def patchmatch(left, right, max_disp: int, *, radius: int = 17, alpha: float = 0.9, gamma: float = 10.0,
                tau_col: float = 10.0, tau_grad: float = 2.0, iterations: int = 3, seed: int = 0,
-               lr_tolerance: float = 1.0, plane_fill: bool = True, impl: str = "auto") -> np.ndarray:
+               lr_tolerance: float = 1.0, plane_fill: bool = True, slanted: bool = True,
+               impl: str = "auto") -> np.ndarray:
     """PatchMatch Stereo: the disparity of a slanted plane per pixel, left-right checked and filled.
 
     Parameters
@@ -421,6 +425,10 @@ def patchmatch(left, right, max_disp: int, *, radius: int = 17, alpha: float = 0
         Fill the dropped pixels (:func:`fill_planes`) and smooth them by a weighted median with the
         weights of Eq. (3) over the same window; False leaves them NaN.  Both are named apart from
         :func:`stereo_edu.match`'s ``lr_threshold`` and ``fill``, which act on a matcher's output.
+    slanted : bool
+        True (the method): planes of any slant.  False keeps every plane fronto-parallel
+        (``a = b = 0``): the same search, windows and refinements with the assumption of every other
+        window of the book, to see what the slant alone buys.
     impl : {"auto", "compiled", "numpy"}
         ``"numpy"``: the reference loop over pixels (small images); ``"compiled"``: the Numba
         search, the pixels of each anti-diagonal in parallel (each depends only on its left and
@@ -459,8 +467,10 @@ def patchmatch(left, right, max_disp: int, *, radius: int = 17, alpha: float = 0
     left, right = check_pair(left, right)
     _check(max_disp, left.shape[1], radius, alpha, gamma, tau_col, tau_grad, iterations, seed,
            lr_tolerance)
-    if not isinstance(plane_fill, bool | np.bool_):
-        raise ValueError(f"plane_fill must be True or False, got {plane_fill!r}")
+    for name, value in (("plane_fill", plane_fill), ("slanted", slanted)):
+        if not isinstance(value, bool | np.bool_):
+            raise ValueError(f"{name} must be True or False, got {value!r}")
+    slant = 1.0 if slanted else 0.0
     impl = resolve(impl)
     views = _views(left, right)
     params = (float(alpha), float(tau_col), float(tau_grad))
@@ -468,9 +478,9 @@ def patchmatch(left, right, max_disp: int, *, radius: int = 17, alpha: float = 0
         from .._compiled.patchmatch import search, weighted_median
 
         planes, _ = search(views[0][0], views[0][1], views[1][0], views[1][1], max_disp, radius,
-                           float(gamma), *params, iterations, seed, REFINE_DRAW)
+                           float(gamma), *params, iterations, seed, REFINE_DRAW, slant)
     else:
-        planes, _ = _search(views, max_disp, radius, float(gamma), params, iterations, seed)
+        planes, _ = _search(views, max_disp, radius, float(gamma), params, iterations, seed, slant)
     disp_left, disp_right = plane_disparity(planes)
     disp = lr_check(disp_left, disp_right, threshold=lr_tolerance)
     if plane_fill:
