@@ -185,6 +185,35 @@ def check_radius(name: str, value, size: tuple[int, int]) -> int:
     return int(value)
 
 
+def check_census_radius(name: str, value, size: tuple[int, int]):
+    """A census window's radius: an int as :func:`check_radius` takes it, or ``(ry, rx)`` for a
+    ``(2 ry + 1) x (2 rx + 1)`` window (rows x columns), each ``1 <= r`` and below the image's side.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name, as the error message shows it.
+    value : int or (int, int)
+        The radius in px, or the radii along y and x.
+    size : (int, int)
+        The image size ``(H, W)``.
+
+    Returns
+    -------
+    int or (int, int)
+        ``value``, as Python ints.
+    """
+    if isinstance(value, tuple | list) and len(value) == 2:
+        H, W = size
+        ry, rx = value
+        if all(not isinstance(v, bool) and isinstance(v, numbers.Integral) for v in value) and \
+                1 <= ry < H and 1 <= rx < W:
+            return int(ry), int(rx)
+        raise ValueError(f"{name} must be a positive integer or (ry, rx) below the image "
+                         f"(H, W) = ({H}, {W}), got {value!r}")
+    return check_radius(name, value, size)
+
+
 def check_cost_images(cost, left, right=None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """An aggregation's inputs: a cost volume and the image(s) of its size, as float32 (H, W, C).
 

@@ -70,12 +70,12 @@ PRESETS = {
         "params": {**_DEFAULT["params"], "lr_threshold": 2.0, "speckles": 200},
     },
     # Mei et al.'s whole AD-Census system at their published values, nothing chosen here: the cost
-    # (a 9x9 census, the square nearest their 9x7, with their lambdas as fractions of its range),
-    # their crosses and scanline optimisation (``cross-scanline``'s defaults) and all five steps of
-    # their refinement, which leave no hole.
+    # (their 9 x 7 census window, 62 bits, lambda_census 30 of them, lambda_AD 10 grey levels), their
+    # crosses and scanline optimisation (``cross-scanline``'s defaults) and all five steps of their
+    # refinement, which leave no hole.
     "mei-ad-census": {
         "cost": "ad-census", "method": "cross-scanline",
-        "cost_params": {"radius": 4, "lambda_census": 30 / 62, "lambda_ad": 10 / 255},
+        "cost_params": {"radius": (3, 4), "lambda_census": 30 / 62, "lambda_ad": 10 / 255},
         "params": {"outside": "mean", "mei": True},
     },
 }

@@ -46,9 +46,10 @@ def _tad_grad_loop(left, right, D, alpha, tau_color, tau_grad):
 
 def _census_bits_loop(grey, r):
     H, W = grey.shape
-    bits = np.zeros((H, W, (2 * r + 1) ** 2 - 1), bool)
+    ry, rx = (r, r) if isinstance(r, int) else r
+    bits = np.zeros((H, W, (2 * ry + 1) * (2 * rx + 1) - 1), bool)
     for y, x in itertools.product(range(H), range(W)):
-        offsets = [(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1) if (dy, dx) != (0, 0)]
+        offsets = [(dy, dx) for dy in range(-ry, ry + 1) for dx in range(-rx, rx + 1) if (dy, dx) != (0, 0)]
         for k, (dy, dx) in enumerate(offsets):
             if 0 <= y + dy < H and 0 <= x + dx < W:
                 bits[y, x, k] = grey[y + dy, x + dx] < grey[y, x]
@@ -94,19 +95,21 @@ def test_tad_grad_matches_its_definition(rng, options):
     np.testing.assert_allclose(ref_cost.tad_grad(left, right, 5, **options), want, rtol=1e-5, atol=1e-6)
 
 
-@pytest.mark.parametrize("radius, shape", [(1, (5, 7)), (2, (7, 9)), (4, (9, 9))])   # r = 4: two words
+@pytest.mark.parametrize("radius, shape", [(1, (5, 7)), (2, (7, 9)), (4, (9, 9)),      # r = 4: two words
+                                           ((1, 2), (5, 7)), ((3, 4), (8, 11))])     # Mei et al.'s 9 x 7
 def test_census_matches_its_definition(rng, radius, shape):
     left, right = _random_pair(rng, *shape)
     want = _census_loop(left, right, 6, radius)
     np.testing.assert_allclose(ref_cost.census(left, right, 6, radius=radius), want, rtol=1e-7)
 
 
-@pytest.mark.parametrize("radius, n_words", [(1, 1), (3, 1), (4, 2)])
-def test_census_transform_packs_the_bits(rng, radius, n_words):
+@pytest.mark.parametrize("radius, n_words, n_bits", [(1, 1, 8), (3, 1, 48), (4, 2, 80), ((3, 4), 1, 62),
+                                                     ((4, 1), 1, 26)])
+def test_census_transform_packs_the_bits(rng, radius, n_words, n_bits):
     image = rng.integers(0, 256, (9, 9, 3), dtype=np.uint8)
     words = ref_cost.census_transform(image, radius=radius)
     assert words.shape == (9, 9, n_words) and words.dtype == np.uint64
-    n_bits = (2 * radius + 1) ** 2 - 1
+    assert len(ref_cost.window_offsets(radius)) == n_bits
     bits = np.unpackbits(words.view(np.uint8), axis=-1, bitorder="little")[..., :n_bits]
     grey = (image.astype(np.float32) / np.float32(255)).mean(axis=2, dtype=np.float32)
     np.testing.assert_array_equal(bits, _census_bits_loop(grey, radius))
@@ -114,6 +117,7 @@ def test_census_transform_packs_the_bits(rng, radius, n_words):
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("shape, D, radius", [((9, 23, 3), 7, 1), ((9, 23, 3), 7, 3), ((9, 23, 3), 7, 4),
+                                              ((9, 23, 3), 7, (3, 4)), ((5, 6, 1), 6, (1, 3)),
                                               ((5, 6, 1), 6, 3), ((1, 4, 3), 1, None), ((3, 1, 3), 1, None)])
 def test_compiled_census_and_ad_equal_numpy_to_the_bit(rng, dtype, shape, D, radius):
     """Radius 1, 3, 4: 8, 48 and 80 bits (one and two words); None: no census window fits, AD only."""
@@ -290,6 +294,7 @@ def test_torch_census_carries_no_gradient(rng):
 # ---- errors -------------------------------------------------------------------------------------
 
 RADIUS_5x7 = r"radius must be a positive integer smaller than the image \(H, W\) = \(5, 7\), got "
+RADIUS_PAIR = r"radius must be a positive integer or \(ry, rx\) below the image \(H, W\) = \(5, 7\), got "
 
 
 @pytest.mark.parametrize("call, match", [
@@ -304,6 +309,10 @@ RADIUS_5x7 = r"radius must be a positive integer smaller than the image \(H, W\)
     (lambda a, b: ref_cost.census(a, b, 4, radius=1.0), RADIUS_5x7 + r"1\.0"),
     (lambda a, b: ref_cost.census(a, b[:, :-1], 4), "left and right must have the same shape"),
     (lambda a, b: ref_cost.census_transform(a, radius=-1), RADIUS_5x7 + "-1"),
+    (lambda a, b: ref_cost.census(a, b, 4, radius=(0, 2)), RADIUS_PAIR + r"\(0, 2\)"),
+    (lambda a, b: ref_cost.ad_census(a, b, 4, radius=(1, 7)), RADIUS_PAIR + r"\(1, 7\)"),
+    (lambda a, b: ref_cost.census(a, b, 4, radius=(1, 2.0)), RADIUS_PAIR + r"\(1, 2\.0\)"),
+    (lambda a, b: ref_cost.census(a, b, 4, radius=(1,)), RADIUS_5x7 + r"\(1,\)"),
     (lambda a, b: ref_cost.zncc(a, b, 4, radius=True), RADIUS_5x7 + "True"),
     (lambda a, b: ref_cost.zncc(a, b, 0), r"max_disp must be in 1\.\.7"),
 ])

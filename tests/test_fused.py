@@ -26,8 +26,8 @@ def _stages(left, right, max_disp, cost_params, sgm_params):
 
 
 @pytest.mark.parametrize("shape, max_disp, radius", [((9, 14, 3), 5, 1), ((7, 23), 8, 2),
-                                                     ((11, 17, 3), 17, 4), ((2, 6, 3), 6, 1),
-                                                     ((6, 2, 3), 1, 1)])
+                                                     ((9, 14, 3), 5, (3, 4)), ((11, 17, 3), 17, 4),
+                                                     ((2, 6, 3), 6, 1), ((6, 2, 3), 1, 1)])
 @pytest.mark.parametrize("lambdas", [(0.3, 0.1), (30.0, 10.0)])
 def test_table_cost_is_ad_census_to_float32_rounding(rng, shape, max_disp, radius, lambdas):
     """Within 1e-6: the stages compute ``1 - exp(-AD / lambda)`` in float32, which loses digits

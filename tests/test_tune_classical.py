@@ -120,9 +120,12 @@ def test_a_whole_search_on_a_small_pool(tune, tmp_path, rng, monkeypatch, capsys
 
 
 def test_presets_are_the_choices_of_the_search():
+    """Every best-classical preset; ``mei-ad-census`` holds published values, and bench/tune_mei.py
+    (tests/test_tune_mei.py) scores it."""
     search = json.loads(SEARCH.read_text())
-    assert set(PRESETS) == set(search["chosen"])
-    for name, preset in PRESETS.items():
+    searched = {name: p for name, p in PRESETS.items() if name.startswith("best-classical")}
+    assert set(searched) == set(search["chosen"]) and set(PRESETS) - set(searched) == {"mei-ad-census"}
+    for name, preset in searched.items():
         setting = search["chosen"][name]["setting"]
         assert preset == {"cost_params": {}, **setting}, name
 

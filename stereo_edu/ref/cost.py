@@ -14,10 +14,20 @@ image, the mean over the colour channels.
 
 from __future__ import annotations
 
+import numbers
+
 import cv2
 import numpy as np
 
-from ..checks import as_image, check_bool, check_max_disp, check_number, check_pair, check_radius
+from ..checks import (
+    as_image,
+    check_bool,
+    check_census_radius,
+    check_max_disp,
+    check_number,
+    check_pair,
+    check_radius,
+)
 from .impl import resolve
 from .network.volume import feature_volume  # the deep pipeline's cost stage, the feature volume
 
@@ -235,10 +245,16 @@ def tad_grad(left: np.ndarray, right: np.ndarray, max_disp: int, *, alpha: float
     return cost
 
 
-def window_offsets(radius: int) -> list[tuple[int, int]]:
-    """The (dy, dx) of a (2r+1)^2 window, row by row, without the centre: bit k is offset k."""
-    span = range(-radius, radius + 1)
-    return [(dy, dx) for dy in span for dx in span if (dy, dx) != (0, 0)]
+def window_radii(radius) -> tuple[int, int]:
+    """``(ry, rx)`` of a census radius: ``(r, r)`` for an int ``r``, else the pair itself."""
+    return (radius, radius) if isinstance(radius, numbers.Integral) else (int(radius[0]), int(radius[1]))
+
+
+def window_offsets(radius) -> list[tuple[int, int]]:
+    """The (dy, dx) of a (2r+1)^2 window (or, for ``radius = (ry, rx)``, a (2 ry + 1) x (2 rx + 1)
+    one), row by row, without the centre: bit k is offset k."""
+    ry, rx = window_radii(radius)
+    return [(dy, dx) for dy in range(-ry, ry + 1) for dx in range(-rx, rx + 1) if (dy, dx) != (0, 0)]
 
 
 def census_transform(image: np.ndarray, *, radius: int = 3, impl: str = "auto") -> np.ndarray:
@@ -248,8 +264,9 @@ def census_transform(image: np.ndarray, *, radius: int = 3, impl: str = "auto") 
     ----------
     image : (H, W) or (H, W, C) ndarray
         uint8 or float in [0, 1]; the transform works on the grey image.
-    radius : int
-        Window radius r: a (2r+1) x (2r+1) window, ``n_bits = (2r+1)^2 - 1``.
+    radius : int or (int, int)
+        Window radius r: a (2r+1) x (2r+1) window, ``n_bits = (2r+1)^2 - 1``; or ``(ry, rx)``, a
+        window of ``2 ry + 1`` rows and ``2 rx + 1`` columns (Mei et al.'s 9 x 7: ``(3, 4)``).
     impl : {"auto", "compiled", "numpy"}
         A loop over the window's offsets, each a whole-image NumPy comparison, or the same
         comparisons compiled; ``"auto"`` is compiled where Numba is installed.
@@ -283,7 +300,7 @@ def census_transform(image: np.ndarray, *, radius: int = 3, impl: str = "auto") 
     """
     image = as_image(image)
     H, W, _ = image.shape
-    radius = check_radius("radius", radius, (H, W))
+    radius = check_census_radius("radius", radius, (H, W))
     return census_words([to_grey(image)], radius, impl)[0]
 
 
@@ -296,8 +313,8 @@ def census_words(greys, radius: int, impl: str = "auto") -> list[np.ndarray]:
     ----------
     greys : sequence of (H, W) float ndarray
         Grey images (:func:`to_grey`) of one shape; not checked.
-    radius : int
-        Census window radius r, already checked (``1 <= r < min(H, W)``).
+    radius : int or (int, int)
+        Census window radius, already checked (:func:`~stereo_edu.checks.check_census_radius`).
     impl : {"auto", "compiled", "numpy"}
         As :func:`census_transform`: one whole-image comparison per window offset, or the same
         comparisons compiled; ``"auto"`` is compiled where Numba is installed.
@@ -307,22 +324,23 @@ def census_words(greys, radius: int, impl: str = "auto") -> list[np.ndarray]:
     words : list of (H, W, n_words) uint64 ndarray
         One per image of ``greys``, packed as :func:`census_transform` packs them.
     """
-    (H, W), r = greys[0].shape, radius
-    offsets = window_offsets(r)
+    (H, W), (ry, rx) = greys[0].shape, window_radii(radius)
+    offsets = window_offsets(radius)
     n_words = -(-len(offsets) // 64)
+    pad = ((ry, ry), (rx, rx))                            # inf is never below the centre
     if resolve(impl) == "compiled":                      # the same comparisons, compiled
         from ._compiled.cost import census_words as compiled_words
 
-        padded = np.stack([np.pad(g, r, constant_values=np.inf) for g in greys])
+        padded = np.stack([np.pad(g, pad, constant_values=np.inf) for g in greys])
         words = np.zeros((len(greys), H, W, n_words), np.uint64)
         compiled_words(padded, np.array(offsets, np.int64), words)
         return list(words)
     out = []
     for grey in greys:
-        padded = np.pad(grey, r, constant_values=np.inf)  # (H + 2r, W + 2r): inf is never below the centre
+        padded = np.pad(grey, pad, constant_values=np.inf)                   # (H + 2 ry, W + 2 rx)
         words = np.zeros((n_words, H, W), np.uint64)                          # (n_words, H, W)
         for k, (dy, dx) in enumerate(offsets):
-            bit = (padded[r + dy: r + dy + H, r + dx: r + dx + W] < grey).astype(np.uint64)
+            bit = (padded[ry + dy: ry + dy + H, rx + dx: rx + dx + W] < grey).astype(np.uint64)
             bit <<= np.uint64(k % 64)
             words[k // 64] |= bit
         out.append(np.ascontiguousarray(words.transpose(1, 2, 0)))            # (H, W, n_words)
@@ -351,8 +369,9 @@ def census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int = 
         Rectified pair, uint8 or float in [0, 1]; the left image is the reference.
     max_disp : int
         Number of disparity hypotheses ``0 .. max_disp - 1``.
-    radius : int
-        Census window radius r, ``1 <= r < min(H, W)``; ``n_bits = (2r+1)^2 - 1``.
+    radius : int or (int, int)
+        Census window radius r, ``1 <= r < min(H, W)``; ``n_bits = (2r+1)^2 - 1``; or ``(ry, rx)``
+        as :func:`census_transform` takes it.
     impl : {"auto", "compiled", "numpy"}
         As :func:`census_transform`, for the transform and the Hamming distances.
 
@@ -404,8 +423,8 @@ def census_volume(left: np.ndarray, right: np.ndarray, max_disp: int, radius: in
         Checked pair (:func:`stereo_edu.checks.check_pair`) in [0, 1], of one shape and dtype.
     max_disp : int
         Number of disparity hypotheses ``0 .. max_disp - 1``; checked here against W.
-    radius : int
-        Census window radius r, ``1 <= r < min(H, W)``; checked here.
+    radius : int or (int, int)
+        Census window radius, as :func:`census` takes it; checked here.
     impl : {"auto", "compiled", "numpy"}
         As :func:`census`, for the transform and the Hamming distances; ``"auto"`` is compiled
         where Numba is installed.
@@ -417,7 +436,7 @@ def census_volume(left: np.ndarray, right: np.ndarray, max_disp: int, radius: in
     """
     H, W, _ = left.shape
     max_disp = check_max_disp("max_disp", max_disp, W)
-    radius = check_radius("radius", radius, (H, W))
+    radius = check_census_radius("radius", radius, (H, W))
     words_left, words_right = census_words([to_grey(left), to_grey(right)], radius, impl)  # (H, W, n_words)
     dtype = left.dtype.type
     n_bits = dtype(len(window_offsets(radius)))
@@ -538,8 +557,8 @@ def ad_census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int
         Rectified pair, uint8 or float in [0, 1].
     max_disp : int
         Number of disparity hypotheses ``0 .. max_disp - 1``.
-    radius : int
-        Census window ``(2 radius + 1)^2``.
+    radius : int or (int, int)
+        Census window ``(2 radius + 1)^2``, or ``(ry, rx)`` as :func:`census_transform` takes it.
     lambda_census, lambda_ad : float
         Scales of the two terms, on the [0, 1] scales of :func:`census` and :func:`ad`.
     impl : {"auto", "compiled", "numpy"}
@@ -582,7 +601,7 @@ def ad_census(left: np.ndarray, right: np.ndarray, max_disp: int, *, radius: int
     left, right = check_pair(left, right)
     H, W, C = left.shape
     max_disp = check_max_disp("max_disp", max_disp, W)
-    radius = check_radius("radius", radius, (H, W))
+    radius = check_census_radius("radius", radius, (H, W))
     if resolve(impl) == "compiled":
         scale = np.float32(ad_census_scale(lambda_census, lambda_ad))
         return _ad_census_compiled(left, right, max_disp, radius, lambda_census, lambda_ad, scale)

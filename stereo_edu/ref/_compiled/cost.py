@@ -99,26 +99,27 @@ def ad_cost(left_planes, right_planes, out, inv_channels):
 def census_words(padded, offsets, out):
     """Fill ``out (n, H, W, n_words)`` (zeroed) with the census bits of the centres of ``padded``.
 
-    ``padded`` (n, H + 2r, W + 2r): grey images with ``r`` rows and columns of +inf around them;
+    ``padded`` (n, H + 2 ry, W + 2 rx): grey images with ``ry`` rows and ``rx`` columns of +inf
+    around them;
     ``offsets`` (n_bits, 2): the window's (dy, dx), bit k of word k // 64 for offset k.  The
     same comparisons as :func:`stereo_edu.ref.cost.census_words`, so the same bits.
 
     Parameters
     ----------
-    padded : (n, H + 2r, W + 2r) float ndarray
-        The n grey images, each padded by r with +inf.
+    padded : (n, H + 2 ry, W + 2 rx) float ndarray
+        The n grey images, each padded by ry rows and rx columns of +inf.
     offsets : (n_bits, 2) int64 ndarray
         The window's ``(dy, dx)``, in bit order.
     out : (n, H, W, n_words) uint64 ndarray
         Zeroed; the bits are OR-ed into it in place.
     """
     n, H, W, _ = out.shape
-    r = (padded.shape[1] - H) // 2
+    ry, rx = (padded.shape[1] - H) // 2, (padded.shape[2] - W) // 2
     for t in numba.prange(n * H):
         i, y = t // H, t % H
-        centre, o = padded[i, r + y, r: r + W], out[i, y]
+        centre, o = padded[i, ry + y, rx: rx + W], out[i, y]
         for k in range(offsets.shape[0]):
-            row = padded[i, r + y + offsets[k, 0], r + offsets[k, 1]: r + offsets[k, 1] + W]
+            row = padded[i, ry + y + offsets[k, 0], rx + offsets[k, 1]: rx + offsets[k, 1] + W]
             bit = np.uint64(1) << np.uint64(k % 64)
             word = k // 64
             for x in range(W):

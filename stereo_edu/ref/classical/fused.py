@@ -29,7 +29,7 @@ import threading
 
 import numpy as np
 
-from ...checks import check_bool, check_max_disp, check_number, check_pair, check_radius
+from ...checks import check_bool, check_census_radius, check_max_disp, check_number, check_pair
 from .. import cost as _cost
 from ..disparity import lr_check as lr_check_maps
 from ..disparity import subpixel_fit, wta_both_views
@@ -73,7 +73,7 @@ def _inputs(left, right, max_disp, radius, lambda_census, lambda_ad, outside):
                              "the fused path; run the stages one by one (se.match(..., fuse=False))")
     H, W, C = left.shape
     max_disp = check_max_disp("max_disp", max_disp, W)
-    radius = check_radius("radius", radius, (H, W))
+    radius = check_census_radius("radius", radius, (H, W))
     words = _cost.census_words([_cost.to_grey(left), _cost.to_grey(right)], radius, "compiled")
     n_bits = len(_cost.window_offsets(radius))
     rho_census = _cost.hamming_table(n_bits, np.float32)
