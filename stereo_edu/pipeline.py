@@ -50,6 +50,9 @@ _DEFAULT = {
     "params": {"p1": 0.819, "p2": 7.8312, "adaptive_p2": True, "outside": "mean", "subpixel": "equiangular",
                "lr_threshold": 1.0, "speckles": 100, "median_radius": 9, "lr_check": True, "fill": True},
 }
+#: Mei et al.'s cost at their values, and the factor that maps it to [0, 1] (their penalties' scale).
+_MEI_COST = {"radius": (3, 4), "lambda_census": 30 / 62, "lambda_ad": 10 / 255}
+_MEI_SCALE = ref_cost.ad_census_scale(_MEI_COST["lambda_census"], _MEI_COST["lambda_ad"])
 PRESETS = {
     "best-classical": _DEFAULT,
     # At any speed, no setting the search scored had a lower mean ratio than the default's: the
@@ -71,12 +74,12 @@ PRESETS = {
     },
     # Mei et al.'s whole AD-Census system at their published values, nothing chosen here: the cost
     # (their 9 x 7 census window, 62 bits, lambda_census 30 of them, lambda_AD 10 grey levels), their
-    # crosses and scanline optimisation (``cross-scanline``'s defaults) and all five steps of their
-    # refinement, which leave no hole.
+    # crosses and scanline optimisation (``cross-scanline``'s defaults, but for Pi1 = 1 and Pi2 = 3
+    # scaled as the cost is: their AD-Census is ours over ``ad_census_scale``) and all five steps of
+    # their refinement, which leave no hole.
     "mei-ad-census": {
-        "cost": "ad-census", "method": "cross-scanline",
-        "cost_params": {"radius": (3, 4), "lambda_census": 30 / 62, "lambda_ad": 10 / 255},
-        "params": {"outside": "mean", "mei": True},
+        "cost": "ad-census", "method": "cross-scanline", "cost_params": _MEI_COST,
+        "params": {"outside": "mean", "pi1": 1.0 * _MEI_SCALE, "pi2": 3.0 * _MEI_SCALE, "mei": True},
     },
 }
 #: The robust default: ``se.match(..., method="best-classical")``.

@@ -108,3 +108,17 @@ def test_bad_inputs_name_the_argument(rng):
         scanline(cost, left, right[:, :5])
     with pytest.raises(ValueError, match="cost"):
         scanline(np.full((3, 6, 7), np.nan), left, right)
+
+
+def test_the_mei_preset_is_the_papers_values_on_this_books_scale():
+    from stereo_edu.pipeline import PRESETS
+    from stereo_edu.ref.cost import ad_census_scale, window_offsets
+
+    preset = PRESETS["mei-ad-census"]
+    cost = preset["cost_params"]
+    assert len(window_offsets(cost["radius"])) == 62                    # their 9 x 7 census window
+    assert cost["lambda_census"] * 62 == pytest.approx(30) and cost["lambda_ad"] * 255 == pytest.approx(10)
+    scale = ad_census_scale(cost["lambda_census"], cost["lambda_ad"])   # theirs -> ours
+    assert preset["params"]["pi1"] == pytest.approx(1.0 * scale)
+    assert preset["params"]["pi2"] == pytest.approx(3.0 * scale)
+    assert preset["method"] == "cross-scanline" and preset["params"]["mei"] is True

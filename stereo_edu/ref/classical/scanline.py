@@ -36,8 +36,10 @@ __all__ = ["scanline", "cross_scanline", "penalty_level", "SCANLINE_DIRECTIONS",
 
 #: The four paths ``r = (dy, dx)`` (the step from ``p - r`` to ``p``): along rows, then along columns.
 SCANLINE_DIRECTIONS = ((0, 1), (0, -1), (1, 0), (-1, 0))
-#: Mei et al.'s ``Pi1 = 1.0`` and ``Pi2 = 3.0`` are for AD-Census in [0, 2] (two robust terms, each
-#: in [0, 1]); halved for this project's costs in [0, 1].
+#: Mei et al.'s ``Pi1 = 1.0`` and ``Pi2 = 3.0`` are for their AD-Census, two robust terms each below 1;
+#: halved for a cost in [0, 1].  On :func:`~stereo_edu.ref.cost.ad_census`, which is theirs times
+#: ``ad_census_scale(lambda_census, lambda_ad)``, the exact equivalents are Pi times that factor
+#: (the ``mei-ad-census`` preset's 0.534 and 1.601).
 PI1 = 0.5
 PI2 = 1.5
 #: Their ``tau_SO = 15`` grey levels, for images in [0, 1].
