@@ -1,7 +1,7 @@
 """Mei et al.'s refinement steps as an option of the chosen presets, on the training pool's two parts.
 
-    python bench/tune_mei.py [--pool ../shared/real-train] [--seed 0] [--patchmatch] [--reuse OLD]
-                             [--json OUT]
+    python bench/tune_mei.py [--pool ../shared/real-train] [--seed 0] [--search N] [--patchmatch]
+                             [--reuse OLD] [--json OUT]
 
 A coordinate sweep of one more option from each setting ``bench/tune_classical.py`` chose (the
 presets of :data:`stereo_edu.pipeline.PRESETS`): ``mei=`` of ``se.match``, Mei et al.'s steps on the
@@ -13,8 +13,10 @@ the preset only if it lowers the preset's objective (the mean ratio for ``best-c
 dataset's ratio for ``best-classical:DATASET``, scored on that dataset alone), and on the held-back
 part, for the report.
 Mei et al.'s whole system (the ``mei-ad-census`` preset, scored first, on every dataset) and its
-variants are candidates of every other preset too: where one lowers a preset's objective on the
-tuning part, it replaces that preset.
+variants are candidates of every other preset too, and so are ``--search N`` seeded random settings of
+the same system (its census window and lambdas, its crosses' thresholds, arms and iterations, the
+scanline penalties and edge threshold, and its refinements: one of Mei's variants or the presets' check,
+speckles and filling): where one lowers a preset's objective on the tuning part, it replaces that preset.
 ``--patchmatch`` also scores ``method="patchmatch"`` at its defaults (minutes a pair).  ``--json``
 writes every score (refused if the file exists); ``--reuse OLD`` takes the scores of OpenCV and of
 every setting that a sweep of the same pool and seed wrote into OLD from there (the scores are
@@ -46,6 +48,28 @@ VARIANTS = {
     "+ Mei's subpixel (no adjustment)": ("outliers", "voting", "interpolation", "subpixel"),
     "all five": True,
 }
+
+
+#: The refinements of a searched setting of the system besides Mei's variants: best-classical's own.
+PRESET_REFINEMENTS = {"subpixel": "equiangular", "lr_check": True, "lr_threshold": 1.0, "speckles": 100,
+                      "median_radius": 9, "fill": True}
+
+
+def system_trial(rng: np.random.Generator) -> dict:
+    """One random setting of Mei et al.'s system (``cross-scanline`` on AD-Census), as ``se.match``
+    keywords: penalties log-uniform (``pi2`` 2-20 times ``pi1``), the rest from a few values each."""
+    pick = lambda values: values[int(rng.integers(len(values)))]                       # noqa: E731
+    cost_params = {"radius": pick([2, 3, (3, 4), 4]), "lambda_census": pick([0.15, 0.3, 30 / 62, 0.6]),
+                   "lambda_ad": pick([10 / 255, 0.1, 0.2, 0.5, 1.0])}
+    pi1 = float(np.exp(rng.uniform(np.log(0.02), np.log(0.8))))
+    arm = pick([9, 17, 25])
+    params = {"tau": pick([10, 20, 30]) / 255, "arm": arm, "tau2": pick([3, 6, 10]) / 255,
+              "arm2": arm + pick([8, 17, 34]), "iterations": pick([2, 4]), "pi1": round(pi1, 4),
+              "pi2": round(pi1 * float(np.exp(rng.uniform(np.log(2), np.log(20)))), 4),
+              "tau_so": pick([5, 10, 15, 20, 30]) / 255, "outside": "mean"}
+    refine = pick([*VARIANTS.values(), None])
+    params.update(PRESET_REFINEMENTS if refine is None else {"mei": refine})
+    return {"cost": "ad-census", "method": "cross-scanline", "cost_params": cost_params, "params": params}
 
 
 def with_mei(setting: dict, steps) -> dict:
@@ -89,6 +113,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--pool", default="../shared/real-train", type=Path)
     p.add_argument("--seed", type=int, default=0, help="the split's seed, as tune_classical.py's (0)")
+    p.add_argument("--search", type=int, default=0, help="random settings of Mei's system (default 0)")
     p.add_argument("--patchmatch", action="store_true", help="also score patchmatch (minutes a pair)")
     p.add_argument("--reuse", type=Path,
                    help="an earlier sweep's JSON (same pool and seed) to take scores from")
@@ -129,13 +154,20 @@ def main() -> None:
                 best = (label, row)
         chosen[name] = best[0]
         print(f"{name}: {best[0]}", flush=True)
+        if name == SYSTEM:                        # the searched settings: candidates of the others
+            rng = np.random.default_rng(args.seed)
+            for k in range(args.search):
+                setting = system_trial(rng)
+                rows.append({"preset": SYSTEM, "variant": f"search {k}", "setting": setting,
+                             **scored(setting, pool, base, f"{SYSTEM} search {k}")})
     if args.patchmatch:
         setting = {"method": "patchmatch", "params": {}}
         rows.append({"preset": None, "variant": "patchmatch", "setting": setting,
                      **scored(setting, pool, base, "patchmatch")})
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        command = "python bench/tune_mei.py" + (" --patchmatch" if args.patchmatch else "")
+        command = ("python bench/tune_mei.py" + (f" --search {args.search}" if args.search else "")
+                   + (" --patchmatch" if args.patchmatch else ""))
         metrics = {d: DATASETS[d][1] for d in pool}
         args.json.write_text(json.dumps({"command": command, "seed": args.seed, "metrics": metrics,
                                          "sgbm_fill": base, "rows": rows, "chosen": chosen},

@@ -120,12 +120,16 @@ def test_a_whole_search_on_a_small_pool(tune, tmp_path, rng, monkeypatch, capsys
 
 
 def test_presets_are_the_choices_of_the_search():
-    """Every best-classical preset; ``mei-ad-census`` holds published values, and bench/tune_mei.py
-    (tests/test_tune_mei.py) scores it."""
+    """Every best-classical preset that bench/tune_mei.py kept as chosen (one it replaced is held by
+    tests/test_tune_mei.py); ``mei-ad-census`` holds published values, and tune_mei.py scores it."""
     search = json.loads(SEARCH.read_text())
     searched = {name: p for name, p in PRESETS.items() if name.startswith("best-classical")}
     assert set(searched) == set(search["chosen"]) and set(PRESETS) - set(searched) == {"mei-ad-census"}
+    mei_sweep = ROOT / "data" / "presets" / "tune_mei.json"
+    kept = json.loads(mei_sweep.read_text())["chosen"] if mei_sweep.is_file() else {}
     for name, preset in searched.items():
+        if kept.get(name, "as chosen") != "as chosen":
+            continue
         setting = search["chosen"][name]["setting"]
         assert preset == {"cost_params": {}, **setting}, name
 

@@ -70,3 +70,17 @@ def test_the_presets_are_the_sweeps_choices(sweep):
 def test_a_reused_setting_is_found_whatever_json_made_of_its_tuples(sweep):
     setting = sweep.with_mei(PRESETS["best-classical"], ("outliers", "voting"))
     assert sweep.key(json.loads(json.dumps(setting))) == sweep.key(setting)
+
+
+def test_the_searched_settings_of_mei_s_system_run_and_repeat(sweep, rng):
+    right = rng.integers(0, 256, (24, 48, 3), dtype=np.uint8)
+    left = np.roll(right, 3, axis=1)
+    draws = [sweep.system_trial(np.random.default_rng(0)) for _ in range(2)]
+    assert draws[0] == draws[1]                                           # seeded: the same settings
+    trials = [sweep.system_trial(r) for r in [np.random.default_rng(1)] for _ in range(6)]
+    for setting in trials:
+        assert setting["method"] == "cross-scanline" and setting["params"]["arm2"] > setting["params"]["arm"]
+        assert setting["params"]["pi2"] >= setting["params"]["pi1"]
+        disp = se.match(left, right, 8, method=setting["method"], cost=setting["cost"],
+                        cost_params=setting["cost_params"], **setting["params"])
+        assert disp.shape == (24, 48) and not np.isnan(disp).any()
