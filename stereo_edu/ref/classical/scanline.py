@@ -106,14 +106,15 @@ def _path(cost, level, r, p1s, p2s) -> np.ndarray:
     """L_r over the (D, H, W) volume, one line at a time; ``p1s``, ``p2s`` the penalties by level."""
     D, H, W = cost.shape
     dy, dx = r
-    p1, p2 = p1s[level], p2s[level]                                 # (D, H, W)
     L = cost.copy()                                                 # a path starts where p - r is outside
     if dy == 0:                                                     # along rows: the lines are columns
         for x in (range(1, W) if dx > 0 else range(W - 2, -1, -1)):
-            L[:, :, x] = _step(L[:, :, x - dx], cost[:, :, x], p1[:, :, x], p2[:, :, x])
+            n = level[:, :, x]                                      # (D, H) levels of the line
+            L[:, :, x] = _step(L[:, :, x - dx], cost[:, :, x], p1s[n], p2s[n])
     else:                                                           # along columns: the lines are rows
         for y in (range(1, H) if dy > 0 else range(H - 2, -1, -1)):
-            L[:, y] = _step(L[:, y - dy], cost[:, y], p1[:, y], p2[:, y])
+            n = level[:, y]
+            L[:, y] = _step(L[:, y - dy], cost[:, y], p1s[n], p2s[n])
     return L
 
 
