@@ -1,9 +1,17 @@
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 from torch import nn
 
-from stereo_edu.nn.network.cost_net import CostNet, PhaseConvTranspose3d, cost_net_flops
+from stereo_edu.nn.network.cost_net import (
+    CostNet,
+    PhaseConvTranspose3d,
+    conv3d,
+    cost_net_flops,
+    interleave,
+    phase_weight,
+)
 from stereo_edu.ref.network.cost_net import GROUPS, MULTIPLE, cost_net, table2
 from tests.helpers import randomize_batch_norms
 
@@ -258,3 +266,92 @@ def test_gradcheck_phase_transposed_conv(rng):
     up = PhaseConvTranspose3d(2, 1).double()
     x = torch.from_numpy(rng.standard_normal((1, 2, 2, 3, 2))).requires_grad_()
     assert torch.autograd.gradcheck(up, (x,))
+
+
+# ---- inference without autograd on a CPU (CostNet._infer)
+
+INFER_SIZES = [(2, (4, 8, 16), (8, 16, 32)),        # (B, half-res (D2, H2, W2), full (D, H, W))
+               (2, (5, 9, 15), (10, 17, 29)),        # odd sizes: padded on every axis, odd full H, W
+               (1, (16, 5, 7), (32, 9, 14)),         # D2 already a multiple of 16: no padding along D
+               (1, (17, 3, 2), (34, 5, 4)),
+               (3, (1, 1, 1), (2, 1, 2))]
+
+
+def _with_and_without_autograd(net, volume, size):
+    with torch.no_grad():
+        fast = net(volume, size=size)
+    return fast, net(volume, size=size)                              # autograd on: the layers one by one
+
+
+@pytest.mark.parametrize("B, half, size", INFER_SIZES)
+def test_inference_equals_the_layers_float64(rng, B, half, size):
+    net = _net(rng, features=2)
+    volume = torch.from_numpy(rng.standard_normal((B, 4, *half)))
+    fast, want = _with_and_without_autograd(net, volume, size)
+    assert fast.shape == (B, *size) and fast.dtype == torch.float64 and fast.is_contiguous()
+    torch.testing.assert_close(fast, want, **TIGHT)
+    params = _params(net)
+    np.testing.assert_allclose(fast[0].numpy(), cost_net(params, volume[0].numpy(), size=size), **TIGHT)
+    padded = torch.zeros(B, 4, *(-(-n // MULTIPLE) * MULTIPLE for n in half), dtype=torch.float64)
+    padded[:, :, :half[0], :half[1], :half[2]] = volume              # the padding made by hand: train layout
+    net.train()
+    for m in net.modules():
+        if isinstance(m, nn.BatchNorm3d):
+            m.eval()                                                 # running statistics, plain layout
+    plain = net(padded)[:, :size[0], :size[1], :size[2]]
+    torch.testing.assert_close(fast, plain, **TIGHT)
+
+
+@pytest.mark.parametrize("B, half, size", INFER_SIZES[:3])
+def test_inference_equals_the_layers_float32(rng, B, half, size):
+    net = _net(rng, features=2, dtype=torch.float32)
+    volume = torch.from_numpy(rng.standard_normal((B, 4, *half)).astype(np.float32))
+    fast, want = _with_and_without_autograd(net, volume, size)
+    assert fast.dtype == torch.float32
+    torch.testing.assert_close(fast, want, **LOOSE)
+
+
+@pytest.mark.parametrize("dtype, tol", [(torch.float64, TIGHT), (torch.float32, LOOSE)])
+def test_inference_by_the_transposed_kernel_equals_the_layers(rng, monkeypatch, dtype, tol):
+    from stereo_edu.nn.network import cost_net as module
+
+    monkeypatch.setattr(module, "_ONEDNN_MIN", 0)                   # layers 33-36 by conv_transpose3d
+    net = _net(rng, features=2, dtype=dtype)
+    volume = torch.from_numpy(rng.standard_normal((2, 4, 5, 9, 15))).to(dtype)
+    fast, want = _with_and_without_autograd(net, volume, (10, 17, 29))
+    torch.testing.assert_close(fast, want, **tol)
+
+
+def test_inference_leaves_the_weights_and_the_volume_as_they_were(rng):
+    net = _net(rng, features=2, dtype=torch.float32)
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    volume = torch.from_numpy(rng.standard_normal((1, 4, 5, 9, 15)).astype(np.float32))
+    kept = volume.clone()
+    with torch.no_grad():
+        net(volume, size=(10, 17, 29))
+    assert all(torch.equal(before[k], v) for k, v in net.state_dict().items())
+    assert torch.equal(volume, kept) and not net.training
+
+
+@pytest.mark.parametrize("size", [(8, 12, 14), (7, 11, 13), (1, 2, 1)])
+def test_phase_weight_and_interleave_equal_the_transposed_conv(rng, size):
+    x = torch.from_numpy(rng.standard_normal((2, 3, 4, 6, 7)))
+    weight = torch.from_numpy(rng.standard_normal((3, 2, 3, 3, 3)))
+    y = F.conv3d(x, phase_weight(weight), padding=1)                 # (2, 16, 5, 7, 8)
+    want = F.conv_transpose3d(x, weight, stride=2, padding=1, output_padding=1)[:, :, :size[0], :size[1],
+                                                                                 :size[2]]
+    out = interleave(y, torch.empty(2, 2, *size, dtype=torch.float64))
+    torch.testing.assert_close(out, want, **TIGHT)
+    strided = torch.empty(2, 2, *size, dtype=torch.float64).contiguous(memory_format=torch.channels_last_3d)
+    assert torch.equal(interleave(y, strided), out)                  # the same copy, into other strides
+
+
+@pytest.mark.parametrize("stride, padding", [(1, 1), (2, (3, 1, 3)), (1, (3, 2, 2))])
+def test_conv3d_by_onednn_equals_conv3d(rng, stride, padding):
+    x = torch.from_numpy(rng.standard_normal((2, 4, 5, 6, 7)).astype(np.float32))
+    x = x.contiguous(memory_format=torch.channels_last_3d)
+    weight = torch.from_numpy(rng.standard_normal((3, 4, 3, 3, 3)).astype(np.float32))
+    bias = torch.from_numpy(rng.standard_normal(3).astype(np.float32))
+    got = conv3d(x, weight, bias, stride, padding)
+    torch.testing.assert_close(got, F.conv3d(x, weight, bias, stride, padding), **LOOSE)
+    assert got.is_contiguous(memory_format=torch.channels_last_3d)

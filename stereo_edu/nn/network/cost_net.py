@@ -9,14 +9,20 @@ Table 2, so the state dict reads like the paper: ``layer21.conv.weight``,
 
 from __future__ import annotations
 
+import itertools
+
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from ...ref.network.cost_net import check_features, check_size, cost_net_flops, padded_size
-from .features import ConvBN, DeconvBN
+from .features import ConvBN, DeconvBN, folded
 
-__all__ = ["CostNet", "PhaseConvTranspose3d", "cost_net_flops"]
+__all__ = ["CostNet", "PhaseConvTranspose3d", "conv3d", "phase_weight", "interleave", "cost_net_flops"]
+
+#: Torch's CPU convolutions take oneDNN's kernel for a float32 volume above this batch x channels x
+#: depth x height (and a slower direct kernel below it).
+_ONEDNN_MIN = 20480
 
 
 class CostNet(nn.Module):
@@ -131,6 +137,8 @@ class CostNet(nn.Module):
         self._check_volume(volume)
         B, C, D2, H2, W2 = volume.shape
         D, H, W = check_size(size, (D2, H2, W2))
+        if not self.training and not torch.is_grad_enabled() and volume.device.type == "cpu":
+            return self._infer(volume, (D, H, W))
         pd, ph, pw = (p - n for p, n in zip(padded_size((D2, H2, W2)), (D2, H2, W2), strict=True))
         if self.training:
             x = F.pad(volume, (0, pw, 0, ph, 0, pd)) if pd or ph or pw else volume  # (B, 2F, D2', H2', W2')
@@ -156,6 +164,71 @@ class CostNet(nn.Module):
         x = self.layer36(x) + x20                                    # (B, F, D2', H2', W2')
         cost = self.layer37(x)[:, 0]                                 # (B, 2 D2', 2 H2', 2 W2')
         return cost[:, :D, :H, :W]                                   # (B, D, H, W)
+
+    def _layers_19_20(self, x: torch.Tensor, need, padded) -> torch.Tensor:
+        """Layers 19-20 of :meth:`_infer` on the volume ``x``, over ``[0, e)`` (``e`` = ``need``)."""
+        half = x.shape[2:]
+        pads = [max(1, e + 2 - n) for e, n in zip(need, half, strict=True)]   # layer 19: [1 - p, n + p - 1)
+        x19 = _unit(self.layer19, x, 1, pads)
+        for axis, (p, n, P) in enumerate(zip(pads, half, padded, strict=True)):
+            x19.narrow(2 + axis, 0, p - 1).zero_()                       # index -1 (and -2): zero padding
+            if n + p - 1 > P:
+                x19.narrow(2 + axis, p - 1 + P, n + p - 1 - P).zero_()   # beyond the padded volume
+        x20 = _unit(self.layer20, x19)
+        return x20[:, :, pads[0] - 1:pads[0] - 1 + need[0], pads[1] - 1:pads[1] - 1 + need[1],
+                   pads[2] - 1:pads[2] - 1 + need[2]]                     # index 0 first
+
+    def _layer_21(self, x: torch.Tensor, padded) -> torch.Tensor:
+        """Layer 21 of :meth:`_infer` on the volume ``x``: its output at the padded size, channels last."""
+        B, C, *half = x.shape
+        p21 = [1 if n % 2 else 3 for n in half]            # 3 where n is even: one more output, in front
+        y = _unit(self.layer21, x, 2, p21)[:, :, p21[0] // 2:, p21[1] // 2:, p21[2] // 2:]
+        keep = [min(n // 2 + 1, P // 2) for n, P in zip(half, padded, strict=True)]
+        out = torch.empty((B, y.shape[1], *(P // 2 for P in padded)), dtype=y.dtype,
+                          memory_format=torch.channels_last_3d)
+        _, shift = folded(self.layer21.conv.weight, self.layer21.bn, 0)
+        fill = torch.relu(shift).view(1, -1, 1, 1, 1)                      # the unit's output on zeros
+        out[:, :, keep[0]:] = fill
+        out[:, :, :keep[0], keep[1]:] = fill
+        out[:, :, :keep[0], :keep[1], keep[2]:] = fill
+        out[:, :, :keep[0], :keep[1], :keep[2]] = y[:, :, :keep[0], :keep[1], :keep[2]]
+        return out
+
+    def _infer(self, volume: torch.Tensor, size: tuple[int, int, int]) -> torch.Tensor:
+        """:meth:`forward` without autograd on a CPU: the same numbers to rounding, with less work.
+
+        The padded network is run only where the kept output depends on it.  Per axis, with n the
+        volume's size, P its padded size and N the full one: layer 37 reads its input on
+        ``[0, e)``, ``e = min(N // 2 + 1, P)``, so layers 19-20 run on the volume itself, zero
+        beyond it as the padding is, over ``[0, e]`` and no further (layer 19's output at index -1,
+        which layer 20 must read as zero, is set to zero).  Layer 21 runs on the volume too; the
+        padding's share of its output, which reads zeros only, is its ReLU'd bias.  The transposed
+        layers 33-37 run as ordinary convolutions by output phase (:func:`phase_weight`),
+        interleaved (:func:`interleave`) where torch's transposed kernel would be the slow one, and
+        every convolution in float32 takes oneDNN's kernel (:func:`conv3d`), which torch's
+        heuristic passes over for the small volumes of layers 24-35.
+        """
+        B, C, *half = volume.shape
+        padded = padded_size(tuple(half))
+        need = [min(N // 2 + 1, P) for N, P in zip(size, padded, strict=True)]   # layer 37 reads [0, e)
+        x = volume.contiguous(memory_format=torch.channels_last_3d)            # (B, 2F, D2, H2, W2)
+        x20 = self._layers_19_20(x, need, padded)                              # (B, F, e_D, e_H, e_W)
+        x21 = self._layer_21(x, padded)                                        # (B, 2F, D2'/2, ...)
+        x23 = _unit(self.layer23, _unit(self.layer22, x21))
+        x24 = _unit(self.layer24, x21, 2)
+        x26 = _unit(self.layer26, _unit(self.layer25, x24))
+        x27 = _unit(self.layer27, x24, 2)
+        x29 = _unit(self.layer29, _unit(self.layer28, x27))
+        x = _unit(self.layer32, _unit(self.layer31, _unit(self.layer30, x27, 2)))
+        x = _up_unit(self.layer33, x, x29)
+        x = _up_unit(self.layer34, x, x26)
+        x = _up_unit(self.layer35, x, x23)
+        x = _up_unit(self.layer36, x, x20, need)                       # (B, F, e_D, e_H, e_W)
+        layer = self.layer37
+        bias = None if layer.bias is None else layer.bias.to(x.dtype).repeat(8)
+        y = conv3d(x, phase_weight(layer.weight.to(x.dtype)), bias, 1, 1)   # (B, 8, e_D + 1, ...)
+        cost = y.new_empty((B, 1, *size))                               # (B, 1, D, H, W), contiguous
+        return interleave(y, cost)[:, 0]                                # (B, D, H, W)
 
 
 class PhaseConvTranspose3d(nn.ConvTranspose3d):
@@ -194,3 +267,105 @@ class PhaseConvTranspose3d(nn.ConvTranspose3d):
         B, _, D, H, W = y.shape
         y = y.view(B, 2, 2, 2, out, D, H, W).permute(0, 4, 5, 1, 6, 2, 7, 3)      # (B, out, D, 2, H, 2, W, 2)
         return y.reshape(B, out, 2 * D, 2 * H, 2 * W)
+
+
+def conv3d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, stride=1,
+           padding=0) -> torch.Tensor:
+    """``F.conv3d(x, weight, bias, stride, padding)``, by oneDNN's kernel wherever it has one.
+
+    For a float32 volume on a CPU, torch's convolution picks oneDNN only above a size (batch x
+    channels x depth x height > 20480), and below it takes a direct kernel that is 10-20 times
+    slower on the half- to 1/8-scale volumes of :class:`CostNet`; this calls oneDNN for every
+    size, without autograd.  Other dtypes and devices go through ``F.conv3d``.  The output keeps
+    the input's memory layout (channels last in, channels last out).
+    """
+    stride = [stride] * 3 if isinstance(stride, int) else list(stride)
+    padding = [padding] * 3 if isinstance(padding, int) else list(padding)
+    if x.dtype == torch.float32 and x.device.type == "cpu" and torch.backends.mkldnn.is_available() \
+            and torch.backends.mkldnn.enabled:
+        return torch.ops.aten.mkldnn_convolution(x, weight, bias, padding, stride, [1, 1, 1], 1)
+    return F.conv3d(x, weight, bias, stride, padding)
+
+
+def phase_weight(weight: torch.Tensor) -> torch.Tensor:
+    """The 2x2x2 convolution ``(8 out, in, 2, 2, 2)`` whose output channels are the eight phases of
+    ``ConvTranspose3d(in, out, 3, stride=2, padding=1, output_padding=1)`` with ``weight``
+    ``(in, out, 3, 3, 3)``, when it runs with padding 1.
+
+    Along one axis the transposed convolution writes ``out[2i] = w[1] x[i]`` and
+    ``out[2i + 1] = w[2] x[i] + w[0] x[i + 1]``; a 2-tap convolution with padding 1 reads
+    ``x[j - 1], x[j]`` at its output ``j``: the even phase is its output ``i`` with taps
+    ``(0, w[1])``, the odd phase its output ``i + 1`` with taps ``(w[2], w[0])``.  Channel
+    ``((a * 2 + b) * 2 + c) * out + o`` is phase ``(a, b, c)`` (depth, height, width) of output
+    channel ``o``; :func:`interleave` puts the phases in place.
+    """
+    taps = weight.new_zeros(2, 2, 3)                     # [phase, conv tap, transposed tap]
+    taps[0, 1, 1] = taps[1, 0, 2] = taps[1, 1, 0] = 1.0
+    w = torch.einsum("adk,beh,cfl,iokhl->abcoidef", taps, taps, taps, weight)
+    return w.reshape(8 * weight.shape[1], weight.shape[0], 2, 2, 2)
+
+
+def interleave(y: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """Write the phases ``y`` of :func:`phase_weight`'s convolution in place, into ``out``.
+
+    ``out[b, k, z, v, u] = y[b, phase * K + k, z // 2 + z % 2, v // 2 + v % 2, u // 2 + u % 2]``
+    with ``phase = (z % 2, v % 2, u % 2)`` read as a binary number and ``K = out.shape[1]``:
+    ``out`` ``(B, K, N_D, N_H, N_W)`` of any strides, each N at most twice ``y``'s size less one.
+    Each axis is read as pairs ``(i, phase)`` and, where N is odd, its last (even) index alone:
+    at most eight strided copies, one pass over ``out`` in all.
+
+    Returns
+    -------
+    out : tensor
+    """
+    B, K = out.shape[:2]
+    ys, os_ = y.stride(), out.stride()
+    pieces = []                             # per axis: (sizes, strides in y, strides in out, offsets)
+    for axis in range(3):
+        N, sy, so = out.shape[2 + axis], ys[2 + axis], os_[2 + axis]
+        odd = sy + (4, 2, 1)[axis] * K * ys[1]       # the odd phase: the next index, 4, 2 or 1 K channels on
+        e = N // 2
+        axis_pieces = [((e, 2), (sy, odd), (2 * so, so), (0, 0))] if e else []
+        if N % 2:
+            axis_pieces.append(((1, 1), (sy, odd), (so, so), (e * sy, 2 * e * so)))
+        pieces.append(axis_pieces)
+    for parts in itertools.product(*pieces):
+        sizes = [B, K, *(n for p in parts for n in p[0])]
+        src = y.as_strided(sizes, [ys[0], ys[1], *(s for p in parts for s in p[1])],
+                           y.storage_offset() + sum(p[3][0] for p in parts))
+        dst = out.as_strided(sizes, [os_[0], os_[1], *(s for p in parts for s in p[2])],
+                             out.storage_offset() + sum(p[3][1] for p in parts))
+        dst.copy_(src)
+    return out
+
+
+def _unit(unit: ConvBN, x: torch.Tensor, stride: int = 1, padding=(1, 1, 1)) -> torch.Tensor:
+    """A 3-D :class:`ConvBN` in eval mode, batch norm folded, by :func:`conv3d`, with ``padding``."""
+    weight, bias = folded(unit.conv.weight, unit.bn, 0)
+    x = conv3d(x, weight.to(x.dtype), bias.to(x.dtype), stride, list(padding))
+    return torch.relu_(x) if unit.relu else x
+
+
+def _up_unit(unit: DeconvBN, x: torch.Tensor, skip: torch.Tensor, size=None) -> torch.Tensor:
+    """``unit(x) + skip`` in eval mode, over ``[0, size)`` (None: all of ``2 x``), channels last.
+
+    Where torch's transposed convolution takes oneDNN's kernel (batch x channels x depth x height
+    above 20480, the rule of :func:`conv3d`), it runs on the part of ``x`` that the kept output
+    reads; below it, as a convolution by output phase, interleaved (:func:`phase_weight`).
+    """
+    weight, bias = folded(unit.conv.weight, unit.bn, 1)                # (in, out, 3, 3, 3), (out,)
+    weight, bias = weight.to(x.dtype), bias.to(x.dtype)
+    B, C, *n = x.shape
+    size = [2 * k for k in n] if size is None else list(size)
+    if B * C * n[0] * n[1] > _ONEDNN_MIN:
+        reads = [min(N // 2 + 1, k) for N, k in zip(size, n, strict=True)]   # out[o] reads x[<= o/2 + 1/2]
+        c = unit.conv
+        y = F.conv_transpose3d(x[:, :, :reads[0], :reads[1], :reads[2]], weight, bias, c.stride, c.padding,
+                               c.output_padding)
+        y = torch.relu_(y) if unit.relu else y
+        return torch.add(y[:, :, :size[0], :size[1], :size[2]], skip)
+    y = conv3d(x, phase_weight(weight), bias.repeat(8), 1, 1)
+    if unit.relu:
+        y = torch.relu_(y)
+    out = torch.empty((B, weight.shape[1], *size), dtype=y.dtype, memory_format=torch.channels_last_3d)
+    return interleave(y, out).add_(skip)
