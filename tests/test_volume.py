@@ -161,3 +161,13 @@ def test_ref_bad_features(args, match):
 def test_torch_bad_features(args, match):
     with pytest.raises(ValueError, match=match):
         nn_volume.feature_volume(*args, 2)
+
+
+@pytest.mark.parametrize("wrap", [False, True])
+def test_torch_without_autograd_is_the_same_volume_channels_last(rng, wrap):
+    left, right = (torch.from_numpy(a) for a in rng.standard_normal((2, 2, 3, 5, 7)))
+    want = nn_volume.feature_volume(left, right, 6, wrap=wrap)                # autograd on: the plain layout
+    with torch.no_grad():
+        got = nn_volume.feature_volume(left, right, 6, wrap=wrap)
+    assert got.is_contiguous(memory_format=torch.channels_last_3d) and want.is_contiguous()
+    assert torch.equal(got, want)

@@ -81,6 +81,8 @@ def feature_volume(feat_left: torch.Tensor, feat_right: torch.Tensor, max_disp: 
                 pair = F.pad(pair, (d, 0))                                               # (B, 2C, H, W)
             slices.append(pair)
         return torch.stack(slices, dim=2)                                                # (B, 2C, D, H, W)
+    if not torch.is_grad_enabled():
+        return _channels_last_volume(feat_left, feat_right, max_disp, wrap)
     volume = feat_left.new_zeros(B, 2 * C, max_disp, H, W)             # inference: written once, in place
     for d in range(max_disp):
         if wrap:
@@ -90,3 +92,21 @@ def feature_volume(feat_left: torch.Tensor, feat_right: torch.Tensor, max_disp: 
             volume[:, :C, d, :, d:] = feat_left[..., d:]
             volume[:, C:, d, :, d:] = feat_right[..., : W - d]
     return volume                                                                        # (B, 2C, D, H, W)
+
+
+def _channels_last_volume(feat_left, feat_right, max_disp: int, wrap: bool) -> torch.Tensor:
+    """The volume without autograd, in the channels-last 3-D layout that the 3D network reads: the
+    same values, each ``(x, 2C)`` row written once and no whole-volume zero fill first."""
+    B, C, H, W = feat_left.shape
+    left = feat_left.permute(0, 2, 3, 1).contiguous()                  # (B, H, W, C)
+    right = feat_right.permute(0, 2, 3, 1).contiguous()
+    volume = left.new_empty(B, max_disp, H, W, 2 * C)                  # (B, D, H, W, 2C)
+    for d in range(max_disp):
+        if wrap:
+            volume[:, d, :, :, :C] = left
+            volume[:, d, :, :, C:] = torch.roll(right, d, dims=2)
+        else:
+            volume[:, d, :, :d] = 0
+            volume[:, d, :, d:, :C] = left[:, :, d:]
+            volume[:, d, :, d:, C:] = right[:, :, : W - d]
+    return volume.permute(0, 4, 1, 2, 3)                               # (B, 2C, D, H, W), channels last
