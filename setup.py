@@ -10,7 +10,7 @@ from pathlib import Path
 from setuptools import setup
 from setuptools.command.build_py import build_py
 
-WHEEL_FILES = ("checkpoints/two_stream_wise.pt", "checkpoints/census_windows.pt",
+WHEEL_FILES = ("checkpoints/two_stream_long_wise.pt", "checkpoints/census_windows.pt",
                "checkpoints/ad_census_windows.pt", "checkpoints/sgm_windows.pt", "samples/**/*")
 
 

@@ -22,24 +22,36 @@ from .checks import check_max_disp, check_pair
 from .paths import DATA, missing_file
 
 __all__ = ["AD_CENSUS_CHECKPOINT", "CENSUS_CHECKPOINT", "CENSUS_PAPER_CHECKPOINT",
-           "DEFAULT_CHECKPOINT", "FINETUNED_CHECKPOINT", "MAX_CHECKPOINT", "NONE_CHECKPOINT",
-           "SGM_CHECKPOINT", "SYNTHETIC_CHECKPOINT", "ad_census_two_stream", "census_two_stream",
-           "sgm_two_stream", "sgm_windows_select", "two_stream"]
+           "DEFAULT_CHECKPOINT", "FINETUNED_CHECKPOINT", "LONG_CHECKPOINT", "LONG_FINETUNED_CHECKPOINT",
+           "MAX_CHECKPOINT", "NONE_CHECKPOINT", "SGM_CHECKPOINT", "SYNTHETIC_CHECKPOINT", "WISE_CHECKPOINT",
+           "ad_census_two_stream", "census_two_stream", "sgm_two_stream", "sgm_windows_select", "two_stream"]
 
 #: The default of ``"two-stream"`` (``data/checkpoints/`` of the repository): the weights of the
-#: synthetic network below and of its fine-tuned copy :data:`FINETUNED_CHECKPOINT`, interpolated
-#: (``0.3 * synthetic + 0.7 * fine-tuned``, the blend with the lowest held-out synthetic EPE:
+#: long run's network :data:`LONG_CHECKPOINT` and of its fine-tuned copy
+#: :data:`LONG_FINETUNED_CHECKPOINT`, interpolated (the blend with the lowest held-out synthetic EPE:
 #: :func:`stereo_edu.train.interpolate`), read by soft-argmin around the best disparity
 #: (``soft_argmin_radius=3``).
-DEFAULT_CHECKPOINT = DATA / "checkpoints" / "two_stream_wise.pt"
+DEFAULT_CHECKPOINT = DATA / "checkpoints" / "two_stream_long_wise.pt"
+
+#: The synthetic recipe of :data:`SYNTHETIC_CHECKPOINT` run for 55,000 steps instead of 8000
+#: (synthetic pairs only): the parent of the default.
+LONG_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("two_stream_long.pt")
+
+#: :data:`LONG_CHECKPOINT` fine-tuned on real pairs as well (``../shared/real-train``, never the
+#: evaluation samples), by the recipe of :data:`FINETUNED_CHECKPOINT`: the default's other parent.
+LONG_FINETUNED_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("two_stream_long_real.pt")
+
+#: The default before the long run: :data:`SYNTHETIC_CHECKPOINT` and :data:`FINETUNED_CHECKPOINT`
+#: interpolated (``0.3 * synthetic + 0.7 * fine-tuned``), read at ``soft_argmin_radius=3``.
+WISE_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("two_stream_wise.pt")
 
 #: The synthetic network fine-tuned on real pairs as well (``../shared/real-train``, never the
-#: evaluation samples): the default of ``"two-stream"`` before the interpolation.
+#: evaluation samples): one parent of :data:`WISE_CHECKPOINT`.
 FINETUNED_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("two_stream_real.pt")
 
-#: The whole network trained on synthetic pairs only (F = 8, G = 4, sum fusion): the parent of
-#: :data:`FINETUNED_CHECKPOINT`, and the one the book's comparisons of fusions and ablations use
-#: (:data:`MAX_CHECKPOINT` and :data:`NONE_CHECKPOINT` share its recipe).
+#: The whole network trained on synthetic pairs only (F = 8, G = 4, sum fusion, 8000 steps): the
+#: parent of :data:`FINETUNED_CHECKPOINT`, and the one the book's comparisons of fusions and
+#: ablations use (:data:`MAX_CHECKPOINT` and :data:`NONE_CHECKPOINT` share its recipe).
 SYNTHETIC_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("two_stream.pt")
 
 #: The default checkpoint of ``"census+two-stream"`` (a config with ``cost="census"``): the guidance

@@ -18,7 +18,7 @@ INSTALLED = _PACKAGE / "assets"
 #: Where the project's files are read from: :data:`INSTALLED` where it exists, else ``data/`` of the clone.
 DATA = INSTALLED if INSTALLED.is_dir() else _PACKAGE.parent / "data"
 #: The files (glob patterns below ``data/``) that a wheel carries; ``setup.py`` holds the same list.
-WHEEL_FILES = ("checkpoints/two_stream_wise.pt", "checkpoints/census_windows.pt",
+WHEEL_FILES = ("checkpoints/two_stream_long_wise.pt", "checkpoints/census_windows.pt",
                "checkpoints/ad_census_windows.pt", "checkpoints/sgm_windows.pt", "samples/**/*")
 
 

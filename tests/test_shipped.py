@@ -16,19 +16,24 @@ from stereo_edu.learned import (
     CENSUS_PAPER_CHECKPOINT,
     DEFAULT_CHECKPOINT,
     FINETUNED_CHECKPOINT,
+    LONG_CHECKPOINT,
+    LONG_FINETUNED_CHECKPOINT,
     MAX_CHECKPOINT,
     NONE_CHECKPOINT,
     SYNTHETIC_CHECKPOINT,
+    WISE_CHECKPOINT,
 )
 from stereo_edu.nn.network.model import load_checkpoint
 from stereo_edu.pipeline import BEST_LEARNED
 from stereo_edu.train import TrainConfig, interpolate_weights, validate, validation_pairs
 
-SHIPPED = {"two-stream": DEFAULT_CHECKPOINT, "fine-tuned": FINETUNED_CHECKPOINT,
-           "synthetic": SYNTHETIC_CHECKPOINT, "census": CENSUS_CHECKPOINT, "ad-census": AD_CENSUS_CHECKPOINT,
+SHIPPED = {"two-stream": DEFAULT_CHECKPOINT, "long": LONG_CHECKPOINT,
+           "long-fine-tuned": LONG_FINETUNED_CHECKPOINT,
+           "wise": WISE_CHECKPOINT, "fine-tuned": FINETUNED_CHECKPOINT, "synthetic": SYNTHETIC_CHECKPOINT,
+           "census": CENSUS_CHECKPOINT, "ad-census": AD_CENSUS_CHECKPOINT,
            "census-paper": CENSUS_PAPER_CHECKPOINT, "max": MAX_CHECKPOINT, "none": NONE_CHECKPOINT}
 #: The checkpoints trained on synthetic pairs only; the others also on ../shared/real-train.
-SYNTHETIC_ONLY = {"synthetic", "census-paper", "max", "none"}
+SYNTHETIC_ONLY = {"synthetic", "long", "census-paper", "max", "none"}
 pytestmark = pytest.mark.skipif(not all(p.is_file() for p in SHIPPED.values()),
                                 reason="no shipped checkpoints in this checkout")
 
@@ -64,7 +69,7 @@ def test_shipped_checkpoints_are_small_model_files_read_with_weights_only(name, 
     else:                                 # the training pool, never the evaluation samples
         folders = [train["real"]] if isinstance(train["real"], str) else train["real"]
         assert all("/real-train" in f and "stereo-samples" not in f for f in folders), folders
-    if "interpolation" not in ckpt["extra"]:            # the default is a blend of two files: see below
+    if "interpolation" not in ckpt["extra"]:            # a blend of two files: see below
         step, history = ckpt["extra"]["step"], json.loads(ckpt["extra"]["history"])
         assert history[-1]["step"] == step <= train["steps"]   # a finished run, or its best.pt
     assert all(torch.isfinite(p).all() for p in model.parameters())
@@ -84,8 +89,9 @@ def test_two_stream_beats_the_same_network_trained_without_aggregation(moto):
             < _bad2(moto, method="two-stream", checkpoint=NONE_CHECKPOINT))
 
 
-@pytest.mark.parametrize("path", [SYNTHETIC_CHECKPOINT, FINETUNED_CHECKPOINT, CENSUS_CHECKPOINT,
-                                  AD_CENSUS_CHECKPOINT], ids=["synthetic", "real", "census", "ad-census"])
+@pytest.mark.parametrize("path", [SYNTHETIC_CHECKPOINT, FINETUNED_CHECKPOINT, LONG_FINETUNED_CHECKPOINT,
+                                  CENSUS_CHECKPOINT, AD_CENSUS_CHECKPOINT],
+                         ids=["synthetic", "real", "long-real", "census", "ad-census"])
 def test_the_two_stream_files_are_their_runs_best_validation(path):
     """best.pt of each run: the step of the lowest held-out synthetic EPE, chosen without Motorcycle."""
     _, ckpt = load_checkpoint(path)
@@ -94,47 +100,95 @@ def test_the_two_stream_files_are_their_runs_best_validation(path):
     assert history[int(np.argmin(epes))]["step"] == ckpt["extra"]["step"] == history[-1]["step"]
 
 
-def test_the_fine_tuned_network_descends_from_the_synthetic_one():
-    """Its lineage names the synthetic file by its SHA-256; the network is the same, read at radius 3."""
-    import dataclasses
-    import hashlib
+FAMILIES = {"long": (DEFAULT_CHECKPOINT, LONG_CHECKPOINT, LONG_FINETUNED_CHECKPOINT),
+            "short": (WISE_CHECKPOINT, SYNTHETIC_CHECKPOINT, FINETUNED_CHECKPOINT)}
+#: bench/default_network.py: the candidates for the default on the held-out synthetic and bundled pairs.
+CANDIDATES = json.loads((DEFAULT_CHECKPOINT.parent / "default_network.json").read_text())
 
-    model, ckpt = load_checkpoint(FINETUNED_CHECKPOINT)
-    parent, _ = load_checkpoint(SYNTHETIC_CHECKPOINT)
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_the_fine_tuned_network_descends_from_the_synthetic_one(family):
+    """Its lineage names the synthetic file by its SHA-256 (and by its name, or the run's ``best.pt``, which
+    the fine-tuning started from before it was copied here); the network is the same, read at radius 3."""
+    import dataclasses
+
+    _, synthetic, fine_tuned = FAMILIES[family]
+    model, ckpt = load_checkpoint(fine_tuned)
+    parent, _ = load_checkpoint(synthetic)
     lineage = ckpt["extra"]["init"]
-    assert lineage["file"] == SYNTHETIC_CHECKPOINT.name
-    assert lineage["sha256"] == hashlib.sha256(SYNTHETIC_CHECKPOINT.read_bytes()).hexdigest()
+    assert lineage["file"] in (synthetic.name, "best.pt")
+    assert lineage["sha256"] == hashlib.sha256(synthetic.read_bytes()).hexdigest()
     assert dataclasses.replace(model.config, soft_argmin_radius=0) == parent.config
     assert model.config.soft_argmin_radius == 3
 
 
-def test_the_default_is_the_shipped_pair_interpolated():
+@pytest.mark.parametrize("family", FAMILIES)
+def test_each_blend_is_its_shipped_pair_interpolated(family):
     """Weight by weight, (1 - alpha) synthetic + alpha fine-tuned, for the alpha of the grid with the lowest
     held-out synthetic EPE; both parents named by their SHA-256."""
-    import hashlib
-
-    model, ckpt = load_checkpoint(DEFAULT_CHECKPOINT)
+    blend, synthetic, fine_tuned = FAMILIES[family]
+    model, ckpt = load_checkpoint(blend)
     record = ckpt["extra"]["interpolation"]
-    for key, path in (("parent", SYNTHETIC_CHECKPOINT), ("child", FINETUNED_CHECKPOINT)):
+    for key, path in (("parent", synthetic), ("child", fine_tuned)):
         assert record[key]["file"] == path.name
         assert record[key]["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
     epes = [row["epe"] for row in record["scores"]]
     assert record["alpha"] == record["scores"][epes.index(min(epes))]["alpha"]
     assert 0 < record["alpha"] < 1                               # better than either end
-    parent, child = load_checkpoint(SYNTHETIC_CHECKPOINT)[0], load_checkpoint(FINETUNED_CHECKPOINT)[0]
+    parent, child = load_checkpoint(synthetic)[0], load_checkpoint(fine_tuned)[0]
     want = interpolate_weights(parent, child, record["alpha"])
     state = model.state_dict()
     assert all(torch.equal(state[k], v) for k, v in want.state_dict().items())
 
 
-def test_the_default_beats_the_synthetic_network_on_the_held_out_synthetic_pairs():
-    """On the held-out synthetic pairs, against the synthetic network as shipped (full soft-argmin)."""
+def test_the_long_run_is_the_recipe_of_the_synthetic_network_run_longer():
+    """The same recipe but the length (and the validation interval); synthetic pairs only."""
+    long, synthetic = (TrainConfig.from_dict(load_checkpoint(p)[1]["extra"]["train"]).to_dict()
+                       for p in (LONG_CHECKPOINT, SYNTHETIC_CHECKPOINT))
+    # jitter acts on real crops only, and neither run has any; the older file predates the field
+    assert {k for k in long if long[k] != synthetic[k]} <= {"steps", "val_every", "jitter"}
+    assert (synthetic["steps"], long["steps"]) == (8000, 55000) and long["real"] is None
+
+
+def test_the_long_parent_is_one_of_the_two_networks_its_run_leaves():
+    """The run's best.pt (the lowest held-out synthetic EPE) or its last step."""
+    _, ckpt = load_checkpoint(LONG_CHECKPOINT)
+    history = json.loads(ckpt["extra"]["history"])
+    best = history[int(np.argmin([row["val_epe"] for row in history]))]["step"]
+    assert ckpt["extra"]["step"] == history[-1]["step"] in (best, ckpt["extra"]["train"]["steps"])
+
+
+def test_the_default_beats_every_other_candidate_on_the_held_out_synthetic_pairs():
+    """The lowest held-out synthetic EPE: below the default it replaced, below both of its parents,
+    and below the blend of the long run's other candidate parent (default_network.json)."""
     model, ckpt = load_checkpoint(DEFAULT_CHECKPOINT)
     pairs = validation_pairs(TrainConfig.from_dict(ckpt["extra"]["train"]))
     default = validate(model, pairs)["epe"]
     assert default == pytest.approx(min(row["epe"] for row in ckpt["extra"]["interpolation"]["scores"]),
                                     rel=1e-4)
-    assert default < validate(load_checkpoint(SYNTHETIC_CHECKPOINT)[0], pairs)["epe"] - 0.03
+    assert default < validate(load_checkpoint(WISE_CHECKPOINT)[0], pairs)["epe"] - 0.1
+    rows = [r for r in CANDIDATES["rows"] if "sha256" in r]
+    assert min(rows, key=lambda r: r["synthetic_epe"])["name"] == DEFAULT_CHECKPOINT.name
+    assert next(r for r in rows if r["name"] == DEFAULT_CHECKPOINT.name)["synthetic_epe"] == pytest.approx(
+        default, rel=1e-4)
+
+
+def test_the_default_beats_the_one_it_replaced_on_each_bundled_pair():
+    """As default_network.json scored them: each pair by its benchmark's measure."""
+    row = {r["name"]: r["scores"] for r in CANDIDATES["rows"]}
+    for pair in CANDIDATES["pairs"]:
+        assert row[DEFAULT_CHECKPOINT.name][pair["sample"]] < row[WISE_CHECKPOINT.name][pair["sample"]], pair
+
+
+@pytest.mark.parametrize("path", [DEFAULT_CHECKPOINT, WISE_CHECKPOINT], ids=["default", "wise"])
+def test_the_candidates_file_holds_the_shipped_files_and_their_scores(path):
+    """Each shipped row names its file by its SHA-256, and Tsukuba scores as its row says."""
+    row = next(r for r in CANDIDATES["rows"] if r["name"] == path.name)
+    assert row["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+    s = se.load_sample("middlebury2001-tsukuba")
+    bad2 = se.evaluate(se.match(s.left, s.right, s.max_disp, method="two-stream", checkpoint=path), s.disp_gt,
+                       valid=s.valid)["bad2"]
+    assert bad2 == pytest.approx(row["scores"]["middlebury2001-tsukuba"], abs=0.05)
 
 
 def test_fine_tuning_beats_the_synthetic_network_on_motorcycle(moto):
@@ -219,3 +273,33 @@ def test_a_figure1_network_scores_motorcycle_as_its_row_says(moto, variant):
     disp = se.match(moto.left, moto.right, moto.max_disp, method="two-stream", checkpoint=path)
     bad2 = se.evaluate(disp, moto.disp_gt, valid=moto.valid)["bad2"]
     assert bad2 == pytest.approx(row["motorcycle_bad2"], abs=0.02)
+
+
+def test_the_default_card_holds_the_scores_of_its_json():
+    """The table of the default's card in data/checkpoints/README.md is default_network.json, rounded."""
+    card = (ROOT / "data" / "checkpoints" / "README.md").read_text()
+    section = card[card.index("## `two_stream_long_wise.pt`"):card.index("## `two_stream_long_real.pt`")]
+    section = section[section.index("| pair |"):]                                    # the table of scores
+    lines = [line for line in section.splitlines() if line.startswith("| ")]
+    header = lines[0]
+    columns = [c.strip() for c in header.strip("|").split("|")][1:]
+    names = {"the last step, fine-tuned": "wise55kL.pt"}
+    rows = {r["name"]: r for r in CANDIDATES["rows"]}
+    keys = [names.get(c, c.split("`")[1] if "`" in c else c) for c in columns]
+    headings = {p["heading"].split(" (")[0]: p["sample"] for p in CANDIDATES["pairs"]}
+    seen = 0
+    for line in lines:
+        cells = [c.strip().strip("*") for c in line.strip("|").split("|")]
+        label = cells[0].rsplit(",", 1)[0]
+        if label.startswith("held-out synthetic"):
+            want = [rows[k].get("synthetic_epe") for k in keys]
+            digits = 3
+        elif label.split(" (")[0] in headings:
+            want = [rows[k]["scores"][headings[label.split(" (")[0]]] for k in keys]
+            digits = 2
+        else:
+            continue
+        for cell, value in zip(cells[1:], want, strict=True):
+            assert (cell == "" and value is None) or float(cell) == round(value, digits), (label, cell, value)
+        seen += 1
+    assert seen == len(CANDIDATES["pairs"]) + 1
