@@ -11,7 +11,9 @@ from stereo_edu.nn.network.cost_net import (
     cost_net_flops,
     interleave,
     phase_weight,
+    volume_conv,
 )
+from stereo_edu.nn.network.volume import feature_volume
 from stereo_edu.ref.network.cost_net import GROUPS, MULTIPLE, cost_net, table2
 from tests.helpers import randomize_batch_norms
 
@@ -355,3 +357,68 @@ def test_conv3d_by_onednn_equals_conv3d(rng, stride, padding):
     got = conv3d(x, weight, bias, stride, padding)
     torch.testing.assert_close(got, F.conv3d(x, weight, bias, stride, padding), **LOOSE)
     assert got.is_contiguous(memory_format=torch.channels_last_3d)
+
+
+# ---- layers 19 and 21 from the features (volume_conv, CostNet.from_features)
+
+CONV_CASES = [(2, 5, 9, 4), (2, 5, 9, 9),        # (B, H, W, D): odd sizes, D from small to W
+              (1, 6, 12, 11), (3, 3, 7, 1), (1, 4, 8, 2), (2, 7, 13, 6)]
+
+
+@pytest.mark.parametrize("B, H, W, D", CONV_CASES)
+@pytest.mark.parametrize("stride, padding", [(1, (1, 1, 1)), (1, (3, 2, 2)), (1, (3, 3, 2)), (1, (2, 1, 3)),
+                                             (2, (1, 1, 1)), (2, (3, 3, 3)), (2, (3, 1, 3)), (2, (1, 3, 1))])
+@pytest.mark.parametrize("dtype, tol", [(torch.float64, TIGHT), (torch.float32, LOOSE)])
+def test_volume_conv_equals_the_conv_of_the_volume(rng, B, H, W, D, stride, padding, dtype, tol):
+    feat_left, feat_right = torch.from_numpy(rng.standard_normal((2, B, 3, H, W))).to(dtype)
+    weight = torch.from_numpy(rng.standard_normal((5, 6, 3, 3, 3))).to(dtype)
+    bias = torch.from_numpy(rng.standard_normal(5)).to(dtype)
+    with torch.no_grad():
+        want = F.conv3d(feature_volume(feat_left, feat_right, D), weight, bias, stride, padding)
+        got = volume_conv(feat_left, feat_right, D, weight, bias, stride, padding)
+        assert got.shape == want.shape and got.is_contiguous(memory_format=torch.channels_last_3d)
+        torch.testing.assert_close(got, want, **tol)
+        relu = volume_conv(feat_left, feat_right, D, weight, None, stride, padding, relu=True)
+        torch.testing.assert_close(relu, torch.relu(want - bias.view(1, -1, 1, 1, 1)), **tol)
+    x = min(D, W - 1)
+    assert want[:, :, :, :, :x].std() > 0.1             # the border columns x < d are in the comparison
+
+
+FEATURE_SIZES = [c for c in INFER_SIZES if c[1][0] <= c[1][2]] + [(2, (7, 5, 7), (14, 9, 13)),   # D2 = W2
+                                                                   (1, (9, 3, 12), (18, 6, 23))]
+
+
+@pytest.mark.parametrize("B, half, size", FEATURE_SIZES)
+@pytest.mark.parametrize("dtype, tol", [(torch.float64, TIGHT), (torch.float32, LOOSE)])
+def test_from_features_equals_the_layers_on_the_volume(rng, B, half, size, dtype, tol):
+    net = _net(rng, features=2, dtype=dtype)
+    D2, H2, W2 = half
+    feat_left, feat_right = torch.from_numpy(rng.standard_normal((2, B, 2, H2, W2))).to(dtype)
+    with torch.no_grad():
+        fast = net.from_features(feat_left, feat_right, D2, size)
+        built = net(feature_volume(feat_left, feat_right, D2), size=size)
+    want = net(feature_volume(feat_left, feat_right, D2), size=size)     # autograd on: the layers one by one
+    assert fast.shape == (B, *size) and fast.dtype == dtype
+    torch.testing.assert_close(fast, want, **tol)
+    torch.testing.assert_close(fast, built, **tol)
+
+
+def test_from_features_with_autograd_is_the_volume_path_bit_for_bit(rng):
+    net = _net(rng, features=2, dtype=torch.float32).train()
+    feat_left, feat_right = torch.from_numpy(rng.standard_normal((2, 2, 2, 5, 9)).astype(np.float32))
+    torch.manual_seed(0)
+    got = net.from_features(feat_left, feat_right, 4, (8, 10, 18))
+    torch.manual_seed(0)
+    want = net(feature_volume(feat_left, feat_right, 4), size=(8, 10, 18))
+    assert torch.equal(got, want) and got.requires_grad
+
+
+def test_from_features_refuses_bad_features(rng):
+    net = _net(rng, features=2)
+    feat = torch.zeros(1, 3, 4, 6, dtype=torch.float64)
+    with torch.no_grad(), pytest.raises(ValueError, match="features = 2 channels"):
+        net.from_features(feat, feat, 2)
+    with torch.no_grad(), pytest.raises(ValueError, match="feat_right"):
+        net.from_features(feat[:, :2], feat[:, :2, :3], 2)
+    with torch.no_grad(), pytest.raises(ValueError, match="max_disp"):
+        net.from_features(feat[:, :2], feat[:, :2], 7)

@@ -128,6 +128,20 @@ def test_follows_dtype_and_matches_across_the_batch(rng):
     torch.testing.assert_close(disp[1:], net(left[1:], right[1:]), rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.parametrize("H, W, max_disp", [(17, 27, 16), (9, 23, 22), (12, 20, 20)])
+def test_inference_never_builds_the_volume_and_gives_the_same_disparity(rng, monkeypatch, H, W, max_disp):
+    from stereo_edu.nn.network import cost_net
+
+    net = random_net(rng, ModelConfig(**{**TINY, "max_disp": max_disp}))
+    left, right = (torch.from_numpy(rng.random((2, 3, H, W))) for _ in range(2))
+    want = net(left, right, return_volumes=True)                   # autograd on: the volume, the layers
+    monkeypatch.setattr(cost_net, "feature_volume", None)          # inference must not call it
+    with torch.no_grad():
+        got = net(left, right, return_volumes=True)
+    for key in ("disp", "cost", "aggregated"):
+        torch.testing.assert_close(got[key], want[key], rtol=1e-7, atol=1e-9)
+
+
 def test_parameter_count_of_the_paper_network():
     net = StereoNet()
     count = sum(p.numel() for p in net.parameters())

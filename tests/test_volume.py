@@ -171,3 +171,14 @@ def test_torch_without_autograd_is_the_same_volume_channels_last(rng, wrap):
         got = nn_volume.feature_volume(left, right, 6, wrap=wrap)
     assert got.is_contiguous(memory_format=torch.channels_last_3d) and want.is_contiguous()
     assert torch.equal(got, want)
+
+
+def test_torch_volume_slices_are_the_volumes_slices_zero_outside(rng):
+    left, right = (torch.from_numpy(a) for a in rng.standard_normal((2, 2, 3, 5, 7)))
+    volume = nn_volume.feature_volume(left, right, 6)
+    with torch.no_grad():
+        got = nn_volume.volume_slices(left, right, 6, -2, 9)           # (B, 2C, 11, H, W)
+    assert got.shape == (2, 6, 11, 5, 7) and got.is_contiguous(memory_format=torch.channels_last_3d)
+    assert torch.equal(got[:, :, 2:8], volume)
+    assert not got[:, :, :2].any() and not got[:, :, 8:].any()
+    assert torch.equal(nn_volume.volume_slices(left, right, 6, 3, 4), volume[:, :, 3:4])

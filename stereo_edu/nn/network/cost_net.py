@@ -15,10 +15,13 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ...checks import check_max_disp
 from ...ref.network.cost_net import check_features, check_size, cost_net_flops, padded_size
 from .features import ConvBN, DeconvBN, folded
+from .volume import check_feature_maps, feature_volume, volume_slices
 
-__all__ = ["CostNet", "PhaseConvTranspose3d", "conv3d", "phase_weight", "interleave", "cost_net_flops"]
+__all__ = ["CostNet", "PhaseConvTranspose3d", "conv3d", "phase_weight", "interleave", "volume_conv",
+           "cost_net_flops"]
 
 #: Torch's CPU convolutions take oneDNN's kernel for a float32 volume above this batch x channels x
 #: depth x height (and a slower direct kernel below it).
@@ -137,8 +140,9 @@ class CostNet(nn.Module):
         self._check_volume(volume)
         B, C, D2, H2, W2 = volume.shape
         D, H, W = check_size(size, (D2, H2, W2))
-        if not self.training and not torch.is_grad_enabled() and volume.device.type == "cpu":
-            return self._infer(volume, (D, H, W))
+        if self._inferring(volume):
+            x = volume.contiguous(memory_format=torch.channels_last_3d)
+            return self._infer(x, (D2, H2, W2), (D, H, W))
         pd, ph, pw = (p - n for p, n in zip(padded_size((D2, H2, W2)), (D2, H2, W2), strict=True))
         if self.training:
             x = F.pad(volume, (0, pw, 0, ph, 0, pd)) if pd or ph or pw else volume  # (B, 2F, D2', H2', W2')
@@ -165,11 +169,47 @@ class CostNet(nn.Module):
         cost = self.layer37(x)[:, 0]                                 # (B, 2 D2', 2 H2', 2 W2')
         return cost[:, :D, :H, :W]                                   # (B, D, H, W)
 
-    def _layers_19_20(self, x: torch.Tensor, need, padded) -> torch.Tensor:
-        """Layers 19-20 of :meth:`_infer` on the volume ``x``, over ``[0, e)`` (``e`` = ``need``)."""
-        half = x.shape[2:]
+    def from_features(self, feat_left: torch.Tensor, feat_right: torch.Tensor, max_disp: int,
+                      size: tuple[int, int, int] | None = None) -> torch.Tensor:
+        """The initial cost C0 of the features' volume: ``self(feature_volume(feat_left, feat_right,
+        max_disp), size)``.
+
+        Parameters
+        ----------
+        feat_left, feat_right : (B, F, H2, W2) float tensor
+            The half-resolution features of the left and right views, in the dtype and on the
+            device of the module's parameters.
+        max_disp : int
+            D2, the volume's disparities at half resolution, ``1 <= D2 <= W2``.
+        size : (int, int, int), optional
+            As :meth:`forward` takes it.
+
+        Returns
+        -------
+        cost : (B, D, H, W) tensor
+            Differentiable where autograd is on.  Without autograd on a CPU, in eval mode, the
+            volume is never built: layers 19 and 21, the two that read it, are computed from the
+            features (:func:`volume_conv`), the same numbers to rounding.
+        """
+        check_feature_maps(feat_left, feat_right)
+        if not self._inferring(feat_left):
+            return self(feature_volume(feat_left, feat_right, max_disp), size=size)
+        if feat_left.shape[1] != self.features:
+            raise ValueError(f"feat_left must have features = {self.features} channels for "
+                             f"CostNet(features={self.features}), got shape {tuple(feat_left.shape)}")
+        max_disp = check_max_disp("max_disp", max_disp, feat_left.shape[-1])
+        half = (max_disp, *feat_left.shape[2:])
+        return self._infer((feat_left, feat_right, max_disp), half, check_size(size, half))
+
+    def _inferring(self, x: torch.Tensor) -> bool:
+        """Whether :meth:`_infer` runs: eval mode, no autograd, a CPU."""
+        return not self.training and not torch.is_grad_enabled() and x.device.type == "cpu"
+
+    def _layers_19_20(self, x, half, need, padded) -> torch.Tensor:
+        """Layers 19-20 of :meth:`_infer` on the volume ``x`` (see :func:`_volume_unit`), over ``[0, e)``
+        (``e`` = ``need``)."""
         pads = [max(1, e + 2 - n) for e, n in zip(need, half, strict=True)]   # layer 19: [1 - p, n + p - 1)
-        x19 = _unit(self.layer19, x, 1, pads)
+        x19 = _volume_unit(self.layer19, x, 1, pads)
         for axis, (p, n, P) in enumerate(zip(pads, half, padded, strict=True)):
             x19.narrow(2 + axis, 0, p - 1).zero_()                       # index -1 (and -2): zero padding
             if n + p - 1 > P:
@@ -178,11 +218,12 @@ class CostNet(nn.Module):
         return x20[:, :, pads[0] - 1:pads[0] - 1 + need[0], pads[1] - 1:pads[1] - 1 + need[1],
                    pads[2] - 1:pads[2] - 1 + need[2]]                     # index 0 first
 
-    def _layer_21(self, x: torch.Tensor, padded) -> torch.Tensor:
-        """Layer 21 of :meth:`_infer` on the volume ``x``: its output at the padded size, channels last."""
-        B, C, *half = x.shape
+    def _layer_21(self, x, half, padded) -> torch.Tensor:
+        """Layer 21 of :meth:`_infer` on the volume ``x`` (see :func:`_volume_unit`): its output at the
+        padded size, channels last."""
         p21 = [1 if n % 2 else 3 for n in half]            # 3 where n is even: one more output, in front
-        y = _unit(self.layer21, x, 2, p21)[:, :, p21[0] // 2:, p21[1] // 2:, p21[2] // 2:]
+        y = _volume_unit(self.layer21, x, 2, p21)[:, :, p21[0] // 2:, p21[1] // 2:, p21[2] // 2:]
+        B = y.shape[0]
         keep = [min(n // 2 + 1, P // 2) for n, P in zip(half, padded, strict=True)]
         out = torch.empty((B, y.shape[1], *(P // 2 for P in padded)), dtype=y.dtype,
                           memory_format=torch.channels_last_3d)
@@ -194,7 +235,7 @@ class CostNet(nn.Module):
         out[:, :, :keep[0], :keep[1], :keep[2]] = y[:, :, :keep[0], :keep[1], :keep[2]]
         return out
 
-    def _infer(self, volume: torch.Tensor, size: tuple[int, int, int]) -> torch.Tensor:
+    def _infer(self, volume, half: tuple[int, int, int], size: tuple[int, int, int]) -> torch.Tensor:
         """:meth:`forward` without autograd on a CPU: the same numbers to rounding, with less work.
 
         The padded network is run only where the kept output depends on it.  Per axis, with n the
@@ -206,14 +247,15 @@ class CostNet(nn.Module):
         layers 33-37 run as ordinary convolutions by output phase (:func:`phase_weight`),
         interleaved (:func:`interleave`) where torch's transposed kernel would be the slow one, and
         every convolution in float32 takes oneDNN's kernel (:func:`conv3d`), which torch's
-        heuristic passes over for the small volumes of layers 24-35.
+        heuristic passes over for the small volumes of layers 24-35.  ``volume`` is the volume
+        ``(B, 2F, D2, H2, W2)``, channels last, or the ``(feat_left, feat_right, D2)`` of one
+        that :meth:`from_features` does not build; ``half`` is ``(D2, H2, W2)``.
         """
-        B, C, *half = volume.shape
         padded = padded_size(tuple(half))
         need = [min(N // 2 + 1, P) for N, P in zip(size, padded, strict=True)]   # layer 37 reads [0, e)
-        x = volume.contiguous(memory_format=torch.channels_last_3d)            # (B, 2F, D2, H2, W2)
-        x20 = self._layers_19_20(x, need, padded)                              # (B, F, e_D, e_H, e_W)
-        x21 = self._layer_21(x, padded)                                        # (B, 2F, D2'/2, ...)
+        x20 = self._layers_19_20(volume, half, need, padded)                   # (B, F, e_D, e_H, e_W)
+        x21 = self._layer_21(volume, half, padded)                             # (B, 2F, D2'/2, ...)
+        B = x21.shape[0]
         x23 = _unit(self.layer23, _unit(self.layer22, x21))
         x24 = _unit(self.layer24, x21, 2)
         x26 = _unit(self.layer26, _unit(self.layer25, x24))
@@ -278,6 +320,21 @@ def conv3d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, str
     slower on the half- to 1/8-scale volumes of :class:`CostNet`; this calls oneDNN for every
     size, without autograd.  Other dtypes and devices go through ``F.conv3d``.  The output keeps
     the input's memory layout (channels last in, channels last out).
+
+    Parameters
+    ----------
+    x : (B, C, D, H, W) float tensor
+    weight : (O, C, kD, kH, kW) tensor
+        Dtype of ``x``.
+    bias : (O,) tensor or None
+    stride : int or (int, int, int)
+        Default 1.
+    padding : int or (int, int, int)
+        Zero padding along (D, H, W); default 0.
+
+    Returns
+    -------
+    out : (B, O, D', H', W') tensor
     """
     stride = [stride] * 3 if isinstance(stride, int) else list(stride)
     padding = [padding] * 3 if isinstance(padding, int) else list(padding)
@@ -346,6 +403,18 @@ def _unit(unit: ConvBN, x: torch.Tensor, stride: int = 1, padding=(1, 1, 1)) -> 
     return torch.relu_(x) if unit.relu else x
 
 
+def _volume_unit(unit: ConvBN, volume, stride: int, padding) -> torch.Tensor:
+    """:func:`_unit` on the volume: a tensor, or the ``(feat_left, feat_right, D2)`` of
+    :func:`volume_conv`."""
+    if isinstance(volume, torch.Tensor):
+        return _unit(unit, volume, stride, padding)
+    feat_left, feat_right, max_disp = volume
+    weight, bias = folded(unit.conv.weight, unit.bn, 0)
+    dtype = feat_left.dtype
+    return volume_conv(feat_left, feat_right, max_disp, weight.to(dtype), bias.to(dtype), stride, padding,
+                       relu=unit.relu)
+
+
 def _up_unit(unit: DeconvBN, x: torch.Tensor, skip: torch.Tensor, size=None) -> torch.Tensor:
     """``unit(x) + skip`` in eval mode, over ``[0, size)`` (None: all of ``2 x``), channels last.
 
@@ -369,3 +438,117 @@ def _up_unit(unit: DeconvBN, x: torch.Tensor, skip: torch.Tensor, size=None) -> 
         y = torch.relu_(y)
     out = torch.empty((B, weight.shape[1], *size), dtype=y.dtype, memory_format=torch.channels_last_3d)
     return interleave(y, out).add_(skip)
+
+
+def volume_conv(feat_left: torch.Tensor, feat_right: torch.Tensor, max_disp: int, weight: torch.Tensor,
+                bias: torch.Tensor | None, stride: int = 1, padding=(1, 1, 1), *,
+                relu: bool = False) -> torch.Tensor:
+    """``conv3d(feature_volume(feat_left, feat_right, max_disp), weight, bias, stride, padding)``, without
+    building the volume, and without autograd.
+
+    Parameters
+    ----------
+    feat_left, feat_right : (B, C, H, W) float tensor
+        The feature maps of :func:`stereo_edu.nn.network.volume.feature_volume` (``wrap=False``).
+    max_disp : int
+        D, the volume's slices, ``1 <= D <= W``.
+    weight : (O, 2C, 3, 3, 3) tensor
+        The 3x3x3 kernel; dtype of the features.
+    bias : (O,) tensor or None
+    stride : int
+        Along every axis: 1 or 2.
+    padding : (int, int, int)
+        Zero padding along (D, H, W), at least 1 each.
+    relu : bool
+        Apply a ReLU to the output.
+
+    Returns
+    -------
+    out : (B, O, D', H', W') tensor
+        Channels last, the convolution's output size.
+
+    Notes
+    -----
+    The volume's slice d is ``[feat_left(x); feat_right(x - d)]`` for ``d <= x < W``, zero elsewhere.
+    Where a tap reads slices ``d_in = s o_d - p_D + k_d`` and columns ``x_in = s o_x - p_W + k_x``, the
+    left half's taps that see no zero are those with ``k_x - k_d >= s (o_d - o_x) + p_W - p_D``, and
+    the right half reads ``feat_right`` at ``x_in - d_in = s (o_x - o_d) - p_W + p_D + k_x - k_d``: a
+    function of ``o_x - o_d`` alone.  So on an output plane whose three slices are all in the volume,
+    the output is a 2-D convolution of ``feat_left`` (its 3x3x3 kernel summed over ``k_d``: a 3x3 one)
+    at ``o_x`` plus one of ``feat_right`` (a 3x5 kernel, ``k_x - k_d`` its column) at ``o_x - o_d``,
+    one add per output voxel instead of ``27 * 2C * O`` multiply-adds.  The few columns where a
+    tap meets the volume's zeros (``x_in < d_in`` in the left half, ``x_in >= W`` in the right
+    half) take the same 2-D convolutions with those taps dropped from the kernel, and the planes
+    whose taps leave the volume along D the 3-D convolution of the slices they read
+    (:func:`stereo_edu.nn.network.volume.volume_slices`): the same numbers to rounding.
+    """
+    B, C, H, W = feat_left.shape
+    s, (pD, pH, pW) = stride, padding
+    nD, nH, nW = ((N + 2 * p - 3) // s + 1 for N, p in zip((max_disp, H, W), padding, strict=True))
+    out = torch.empty((B, weight.shape[0], nD, nH, nW), dtype=feat_left.dtype, device=feat_left.device,
+                      memory_format=torch.channels_last_3d)
+    lo = min(max(-(-pD // s), 0), nD)                              # planes [lo, hi): all three slices in
+    hi = min(max((max_disp - 3 + pD) // s + 1, lo), nD)
+    z0 = min(max(-(-(pD - 2) // s), 0), nD)                        # planes [z0, z1): any slice in
+    z1 = min(max((max_disp - 1 + pD) // s + 1, z0), nD)
+    if hi == lo:
+        lo = hi = z1
+    bias = weight.new_zeros(weight.shape[0]) if bias is None else bias
+    fill = (torch.relu(bias) if relu else bias).view(1, -1, 1, 1)
+    for a, b in ((0, z0), (z1, nD)):
+        out[:, :, a:b] = fill.unsqueeze(2)                         # reads zero padding only
+    for a, b in ((z0, lo), (hi, z1)):
+        if b > a:                                                  # planes that meet the padding along D
+            slab = volume_slices(feat_left, feat_right, max_disp, s * a - pD, s * (b - 1) - pD + 3)
+            y = conv3d(slab, weight, bias, s, [0, pH, pW])
+            out[:, :, a:b] = torch.relu_(y) if relu else y
+    if hi > lo:
+        _interior_planes(out, feat_left, feat_right, weight, bias, s, (pD, pH, pW), lo, hi, relu)
+    return out
+
+
+def _interior_planes(out, feat_left, feat_right, weight, bias, s: int, padding, lo: int, hi: int,
+                     relu: bool) -> None:
+    """Planes ``[lo, hi)`` of :func:`volume_conv`'s ``out``, whose three slices are in the volume."""
+    B, C, H, W = feat_left.shape
+    pD, pH, pW = padding
+    nW = out.shape[-1]
+    q = pW - pD
+    k = torch.arange(3)
+    j = k.view(1, 3) - k.view(3, 1)                                # j[k_d, k_x] = k_x - k_d
+    wl, wr = weight[:, :C], weight[:, C:]                          # (O, C, 3, 3, 3) each
+    left = feat_left.contiguous(memory_format=torch.channels_last)
+    lefts = {}                                                     # taps k_x - k_d >= delta: (B, O, H', W')
+    for delta in range(-2, 3):
+        kernel = torch.einsum("ocdyx,dx->ocyx", wl, (j >= delta).to(wl.dtype))
+        lefts[delta] = F.conv2d(left, kernel, bias, s, (pH, pW))
+    v0 = -(hi - 1)                                                 # o_x - o_d from v0 to nW - 1 - lo
+    nV = nW - lo + hi - 1
+    P = s * (hi - 1) + q + 2                                       # map column t reads s t - P + j'
+    right = F.pad(feat_right, (P, max(0, s * (nV - 1) - P + 5 - W)))
+    right = right.contiguous(memory_format=torch.channels_last)
+    rights = {}                                                    # taps k_x <= m: (B, O, H', nV)
+    onehot = (j.unsqueeze(-1) + 2 == torch.arange(5)).to(wr.dtype)  # (k_d, k_x, 5)
+    for m in (2, 1, 0):
+        kernel = torch.einsum("ocdyx,dxj->ocyj", wr, onehot * (k <= m).to(wr.dtype).view(1, 3, 1))
+        rights[m] = F.conv2d(right, kernel, None, s, (pH, 0))[..., :nV]
+    fill = bias.view(1, -1, 1, 1)
+    b0 = min(max((W + pW - 3) // s + 1, 0), nW)                    # columns [b0, b1): some right taps
+    b1 = min(max(-(-(W + pW) // s), b0), nW)                       # beyond W; [b1, nW): all of them
+    for o in range(lo, hi):
+        a0 = min(max((s * o + q - 3) // s + 1, 0), nW)             # columns [0, a0): no left tap
+        a1 = min(max(-(-(s * o + q + 2) // s), a0), nW)            # [a0, a1): some; [a1, nW): all
+        cuts = sorted({0, nW, *range(a0, a1 + 1), *range(b0, b1 + 1)})
+        plane = out[:, :, o]                                       # (B, O, H', W')
+        for c0, c1 in zip(cuts[:-1], cuts[1:], strict=True):
+            delta, m = s * (o - c0) + q, W + pW - s * c0 - 1
+            seg = plane[..., c0:c1]
+            if delta >= 3:                                         # no tap in the volume
+                seg.copy_(fill.expand_as(seg))
+            elif m < 0:                                            # no right tap in the volume
+                seg.copy_(lefts[max(delta, -2)][..., c0:c1])
+            else:
+                torch.add(lefts[max(delta, -2)][..., c0:c1],
+                          rights[min(m, 2)][..., c0 - o - v0:c1 - o - v0], out=seg)
+        if relu:
+            plane.relu_()

@@ -44,7 +44,6 @@ from ..disparity import local_soft_argmin, soft_argmin
 from .cost_net import CostNet
 from .features import FeatureExtractor
 from .two_stream import TwoStream
-from .volume import feature_volume
 from .windows import WindowStream
 
 __all__ = ["NETWORK_AGGREGATIONS", "NETWORK_COSTS", "FILTERS", "FORMAT", "ModelConfig", "StereoNet",
@@ -211,9 +210,9 @@ class StereoNet(nn.Module):
         max_disp = check_max_disp("max_disp", self.config.max_disp, W)
         if self.config.cost == "learned":
             feat_left, feat_right = self.features(left), self.features(right)    # (B, F, H2, W2) each
-            volume = feature_volume(feat_left, feat_right, max_disp // 2)        # (B, 2F, D/2, H2, W2)
+            # C0 (B, D, H, W) of the volume (B, 2F, D/2, H2, W2), which inference never builds
+            cost = self.cost_net.from_features(feat_left, feat_right, max_disp // 2, size=(max_disp, H, W))
             del feat_left, feat_right
-            cost = self.cost_net(volume, size=(max_disp, H, W))                  # (B, D, H, W): C0
             aggregated, streams = self._aggregate(cost, left, return_volumes)  # (B, D, H, W)
         else:
             raw = self._classical_cost(left, right, max_disp)               # (B, D, H, W) in [0, 1]

@@ -12,11 +12,11 @@ import torch.nn.functional as F
 from ...checks import check_bool, check_max_disp
 from ..checks import check_alike
 
-__all__ = ["feature_volume"]
+__all__ = ["check_feature_maps", "feature_volume", "volume_slices"]
 
 
-def _check_features(feat_left, feat_right) -> None:
-    """Both maps are float tensors ``(B, C, H, W)`` of one shape, dtype and device."""
+def check_feature_maps(feat_left, feat_right) -> None:
+    """Raise ValueError unless both maps are float tensors ``(B, C, H, W)`` of one shape, dtype and device."""
     for name, feat in (("feat_left", feat_left), ("feat_right", feat_right)):
         if not isinstance(feat, torch.Tensor):
             raise ValueError(f"{name} must be a torch tensor (B, C, H, W), got {type(feat).__name__}")
@@ -65,7 +65,7 @@ def feature_volume(feat_left: torch.Tensor, feat_right: torch.Tensor, max_disp: 
     tensor([[ 0.,  2.,  3.],
             [ 0., 10., 20.]])
     """
-    _check_features(feat_left, feat_right)
+    check_feature_maps(feat_left, feat_right)
     B, C, H, W = feat_left.shape
     max_disp = check_max_disp("max_disp", max_disp, W)
     wrap = check_bool("wrap", wrap)
@@ -110,3 +110,32 @@ def _channels_last_volume(feat_left, feat_right, max_disp: int, wrap: bool) -> t
             volume[:, d, :, d:, :C] = left[:, :, d:]
             volume[:, d, :, d:, C:] = right[:, :, : W - d]
     return volume.permute(0, 4, 1, 2, 3)                               # (B, 2C, D, H, W), channels last
+
+
+def volume_slices(feat_left: torch.Tensor, feat_right: torch.Tensor, max_disp: int, start: int,
+                  stop: int) -> torch.Tensor:
+    """Slices ``d = start .. stop - 1`` of :func:`feature_volume` (``wrap=False``), channels last, without
+    autograd: zeros where ``d < 0`` or ``d >= max_disp``, as a zero-padded volume has there.
+
+    Parameters
+    ----------
+    feat_left, feat_right : (B, C, H, W) float tensor
+        Checked feature maps, as :func:`feature_volume` takes them.
+    max_disp : int
+        D, the volume's number of slices.
+    start, stop : int
+        The slices, any integers with ``start <= stop`` (outside ``[0, D)``: zero slices).
+
+    Returns
+    -------
+    volume : (B, 2C, stop - start, H, W) tensor
+        In the channels-last 3-D layout.
+    """
+    B, C, H, W = feat_left.shape
+    left = feat_left.permute(0, 2, 3, 1)                               # (B, H, W, C)
+    right = feat_right.permute(0, 2, 3, 1)
+    volume = feat_left.new_zeros(B, stop - start, H, W, 2 * C)         # (B, n, H, W, 2C)
+    for d in range(max(start, 0), min(stop, max_disp)):
+        volume[:, d - start, :, d:, :C] = left[:, :, d:]
+        volume[:, d - start, :, d:, C:] = right[:, :, : W - d]
+    return volume.permute(0, 4, 1, 2, 3)                               # (B, 2C, n, H, W), channels last
