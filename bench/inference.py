@@ -13,7 +13,8 @@ bundled Motorcycle Q pair and KITTI 2015 frame at their own ``max_disp`` (70 and
 OpenCV SGBM and ``best-classical`` in the same run: each method warm (one call first: the network
 loaded, Numba's kernels compiled), then ``--repeat`` rounds that time the three one after another,
 so that a slow minute of a shared machine slows all three; the table gives the median seconds and
-the median per-round ratios, and ``--json`` keeps them (the README's table is held to that file).
+the median per-round ratios, and ``--json`` keeps them with every round's seconds (the results page's
+table is held to that file).
 """
 
 from __future__ import annotations
@@ -78,7 +79,7 @@ def shipped(repeat: int, out=None) -> None:
                 t = time.perf_counter()
                 run()
                 times[m].append(time.perf_counter() - t)
-        t = {m: np.array(v) for m, v in times.items()}
+        t = {m: np.round(np.array(v), 4) for m, v in times.items()}       # as the file keeps them
         ratio = [float(np.median(t["two-stream"] / t[m])) for m in ("opencv-sgbm", "best-classical")]
         H, W = s.left.shape[:2]
         print(f"| {heading} | {W}x{H}, {s.max_disp} | "
@@ -86,6 +87,7 @@ def shipped(repeat: int, out=None) -> None:
               + f" | {ratio[0]:.1f} | {ratio[1]:.1f} |", flush=True)
         rows.append({"pair": name, "heading": heading, "size": [W, H], "max_disp": s.max_disp,
                      "seconds": {m: round(float(np.median(t[m])), 2) for m in SHIPPED_METHODS},
+                     "rounds": {m: t[m].tolist() for m in SHIPPED_METHODS},
                      "ratio": {"opencv-sgbm": round(ratio[0], 1), "best-classical": round(ratio[1], 1)}})
     if out is not None:
         command = f"python bench/inference.py --shipped --repeat {repeat} --json {out}"
