@@ -95,7 +95,7 @@ def test_a_match_that_cannot_fit_is_refused_before_it_starts(moto, monkeypatch):
     need = lambda d: memory.match_bytes("box", 500, 741, d)  # noqa: E731
     assert need(fit) <= 100 * 2**20 < need(fit + 1)
     assert se.match(moto.left, moto.right, fit, method="box").shape == (500, 741)   # what it offers fits
-    with pytest.raises(MemoryError, match=r"method two-stream .* needs about 9\d\d MiB"):
+    with pytest.raises(MemoryError, match=r"method two-stream .* needs about 5\d\d MiB"):
         se.match(moto.left, moto.right, 64, method="two-stream")
 
 
