@@ -422,3 +422,23 @@ def test_from_features_refuses_bad_features(rng):
         net.from_features(feat[:, :2], feat[:, :2, :3], 2)
     with torch.no_grad(), pytest.raises(ValueError, match="max_disp"):
         net.from_features(feat[:, :2], feat[:, :2], 7)
+
+
+@pytest.mark.parametrize("B, half, size", FEATURE_SIZES)
+@pytest.mark.parametrize("dtype, tol", [(torch.float64, TIGHT), (torch.float32, LOOSE)])
+def test_phases_interleaved_are_the_cost_of_the_features(rng, B, half, size, dtype, tol):
+    from stereo_edu.ref.network.two_stream import from_phases
+
+    net = _net(rng, features=2, dtype=dtype)
+    D2, H2, W2 = half
+    feat_left, feat_right = torch.from_numpy(rng.standard_normal((2, B, 2, H2, W2))).to(dtype)
+    with torch.no_grad():
+        phases = net.phases(feat_left, feat_right, D2, size)
+        fast = net.from_features(feat_left, feat_right, D2, size)
+    want = net(feature_volume(feat_left, feat_right, D2), size=size)     # autograd on: the layers one by one
+    assert phases.shape[0] == B and phases.shape[-1] == 8 and phases.dtype == dtype
+    got = torch.stack([torch.from_numpy(from_phases(p, size)) for p in phases.numpy()])
+    torch.testing.assert_close(got, fast, rtol=0, atol=0)
+    torch.testing.assert_close(got, want.detach(), **tol)
+    with pytest.raises(ValueError, match="eval mode, without autograd"):
+        net.phases(feat_left, feat_right, D2, size)

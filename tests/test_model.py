@@ -403,3 +403,15 @@ def test_the_networks_kernels_leave_torchs_thread_count_as_it_was():
         assert torch.get_num_threads() == 1
     finally:
         torch.set_num_threads(threads)
+
+
+@pytest.mark.parametrize("dtype, tol", [(torch.float64, dict(rtol=1e-7, atol=1e-9)),
+                                        (torch.float32, dict(rtol=1e-5, atol=1e-5))])
+def test_inference_from_layer_37_phases_equals_the_cost_path(rng, dtype, tol):
+    net = random_net(rng, ModelConfig(**TINY, fusion="sum"), dtype=dtype)
+    left, right = (torch.from_numpy(rng.random((2, 3, 19, 37))).to(dtype) for _ in range(2))
+    with torch.no_grad():
+        fast = net(left, right)                                  # the sum fusion reads layer 37's phases
+        volumes = net(left, right, return_volumes=True)          # C0 interleaved, then the fusion
+    assert fast.shape == (2, 19, 37) and fast.dtype == dtype and fast.std() > 0.1
+    torch.testing.assert_close(fast, volumes["disp"], **tol)

@@ -466,3 +466,55 @@ def test_pixel_filter_errors(rng):
         ts.pixel_filter(cost, np.zeros((3, 3, 3, 3, 4)), np.zeros(4))
     with pytest.raises(ValueError, match=r"impl must be one of 'auto', 'compiled', 'numpy', got 'x'"):
         ts.pixel_filter(cost, np.zeros((3, 3, 3, 3, 4)), impl="x")
+
+
+# ---- the sum fusion of a cost given as its eight phases (layer 37's output, not interleaved)
+
+
+def _phases_of(rng, size, dtype):
+    """Phases that hold a cost of ``size``, one index more than needed on each axis, as layer 37 gives."""
+    return rng.standard_normal((*(n // 2 + 2 for n in size), 8)).astype(dtype)
+
+
+@pytest.mark.parametrize("size", [(6, 7, 9), (1, 1, 1), (2, 1, 5), (5, 4, 2), (7, 3, 8)])
+@pytest.mark.parametrize("dtype, tol", [(np.float64, TIGHT), (np.float32, LOOSE)])
+def test_phase_filter_equals_the_pixel_filter_of_the_cost_interleaved(rng, size, dtype, tol):
+    phases = _phases_of(rng, size, dtype)
+    kernels = rng.standard_normal((3, 3, 3, *size[1:])).astype(dtype)
+    bias = rng.standard_normal(size[1:]).astype(dtype)
+    cost = ts.from_phases(phases, size)
+    d, y, x = (n - 1 for n in size)                  # the last cell by the definition
+    assert cost[d, y, x] == phases[(d + 1) // 2, (y + 1) // 2, (x + 1) // 2, (d % 2 * 2 + y % 2) * 2 + x % 2]
+    want = ts.pixel_filter(cost, kernels, bias, impl="compiled")
+    got = ts.phase_filter(phases, size, kernels, bias, impl="compiled")
+    assert got.shape == size and got.dtype == dtype
+    np.testing.assert_array_equal(got, want)          # the same loop on the same numbers
+    np.testing.assert_allclose(ts.phase_filter(phases, size, kernels, bias, impl="numpy"), want, **tol)
+
+
+def test_phase_filter_errors(rng):
+    phases = _phases_of(rng, (4, 5, 6), np.float64)
+    with pytest.raises(ValueError, match=r"phases must be a float \(e_D, e_H, e_W, 8\) array"):
+        ts.phase_filter(phases[:2], (4, 5, 6), np.zeros((3, 3, 3, 5, 6)))
+    with pytest.raises(ValueError, match=r"phases must be a float"):
+        ts.from_phases(phases.astype(int), (4, 5, 6))
+    with pytest.raises(ValueError, match=r"kernels must be a \(3, 3, 3, H, W\) = \(3, 3, 3, 5, 6\) array"):
+        ts.phase_filter(phases, (4, 5, 6), np.zeros((3, 3, 3, 5, 5)))
+    with pytest.raises(ValueError, match=r"bias must be an \(H, W\) = \(5, 6\) array"):
+        ts.phase_filter(phases, (4, 5, 6), np.zeros((3, 3, 3, 5, 6)), np.zeros(6))
+
+
+@pytest.mark.parametrize("dtype, tol", [(torch.float64, TIGHT), (torch.float32, LOOSE)])
+def test_sum_fusion_from_phases_equals_the_fusion_of_the_cost(rng, dtype, tol):
+    net = _randomise(nts.TwoStream(3, 4, fusion="sum").to(dtype).eval())
+    size = (9, 5, 7)
+    phases = torch.from_numpy(np.stack([_phases_of(rng, size, np.float64) for _ in range(2)])).to(dtype)
+    image = torch.from_numpy(rng.random((2, 3, 5, 7))).to(dtype)
+    cost = torch.stack([torch.from_numpy(ts.from_phases(p, size)) for p in phases.numpy()])
+    with torch.no_grad():
+        got = net.from_phases(phases, image, size)
+        by_proposals, P, Gw = net(cost, image, return_streams=True)
+    assert got.shape == (2, *size) and got.dtype == dtype
+    torch.testing.assert_close(got, by_proposals, **tol)
+    with torch.no_grad(), pytest.raises(ValueError, match="needs the sum fusion"):
+        nts.TwoStream(3, 4).eval().from_phases(phases, image, size)

@@ -140,7 +140,7 @@ class CostNet(nn.Module):
         self._check_volume(volume)
         B, C, D2, H2, W2 = volume.shape
         D, H, W = check_size(size, (D2, H2, W2))
-        if self._inferring(volume):
+        if self.inferring(volume):
             x = volume.contiguous(memory_format=torch.channels_last_3d)
             return self._infer(x, (D2, H2, W2), (D, H, W))
         pd, ph, pw = (p - n for p, n in zip(padded_size((D2, H2, W2)), (D2, H2, W2), strict=True))
@@ -192,7 +192,7 @@ class CostNet(nn.Module):
             features (:func:`volume_conv`), the same numbers to rounding.
         """
         check_feature_maps(feat_left, feat_right)
-        if not self._inferring(feat_left):
+        if not self.inferring(feat_left):
             return self(feature_volume(feat_left, feat_right, max_disp), size=size)
         if feat_left.shape[1] != self.features:
             raise ValueError(f"feat_left must have features = {self.features} channels for "
@@ -201,8 +201,9 @@ class CostNet(nn.Module):
         half = (max_disp, *feat_left.shape[2:])
         return self._infer((feat_left, feat_right, max_disp), half, check_size(size, half))
 
-    def _inferring(self, x: torch.Tensor) -> bool:
-        """Whether :meth:`_infer` runs: eval mode, no autograd, a CPU."""
+    def inferring(self, x: torch.Tensor) -> bool:
+        """Whether :meth:`forward` and :meth:`from_features` take the inference path (eval mode, no
+        autograd, a CPU) for an input like ``x``."""
         return not self.training and not torch.is_grad_enabled() and x.device.type == "cpu"
 
     def _layers_19_20(self, x, half, need, padded) -> torch.Tensor:
@@ -235,7 +236,39 @@ class CostNet(nn.Module):
         out[:, :, :keep[0], :keep[1], :keep[2]] = y[:, :, :keep[0], :keep[1], :keep[2]]
         return out
 
-    def _infer(self, volume, half: tuple[int, int, int], size: tuple[int, int, int]) -> torch.Tensor:
+    def phases(self, feat_left: torch.Tensor, feat_right: torch.Tensor, max_disp: int,
+               size: tuple[int, int, int]) -> torch.Tensor:
+        """C0 of :meth:`from_features` as layer 37 computes it, by output phase, not interleaved.
+
+        Inference only (eval mode, no autograd, a CPU): a reader of C0 that can take its eight
+        phases (:func:`stereo_edu.ref.network.two_stream.phase_filter`) saves the interleaving's
+        pass over the full-resolution cost.
+
+        Parameters
+        ----------
+        feat_left, feat_right : (B, F, H2, W2) float tensor
+        max_disp : int
+            D2, as :meth:`from_features` takes it.
+        size : (int, int, int)
+            The full-resolution ``(D, H, W)``.
+
+        Returns
+        -------
+        phases : (B, e_D, e_H, e_W, 8) tensor
+            A view: ``C0[b, d, y, x] = phases[b, (d + 1) // 2, (y + 1) // 2, (x + 1) // 2,
+            ((d % 2) 2 + y % 2) 2 + x % 2]``
+            (:func:`stereo_edu.ref.network.two_stream.from_phases`), ``e >= n // 2 + 1``.
+        """
+        check_feature_maps(feat_left, feat_right)
+        if not self.inferring(feat_left) or self.layer37.out_channels != 1:
+            raise ValueError("CostNet.phases runs in eval mode, without autograd, on a CPU only")
+        max_disp = check_max_disp("max_disp", max_disp, feat_left.shape[-1])
+        half = (max_disp, *feat_left.shape[2:])
+        y = self._infer((feat_left, feat_right, max_disp), half, check_size(size, half), interleaved=False)
+        return y.permute(0, 2, 3, 4, 1)                                 # (B, e_D, e_H, e_W, 8)
+
+    def _infer(self, volume, half: tuple[int, int, int], size: tuple[int, int, int],
+               interleaved: bool = True) -> torch.Tensor:
         """:meth:`forward` without autograd on a CPU: the same numbers to rounding, with less work.
 
         The padded network is run only where the kept output depends on it.  Per axis, with n the
@@ -269,6 +302,8 @@ class CostNet(nn.Module):
         layer = self.layer37
         bias = None if layer.bias is None else layer.bias.to(x.dtype).repeat(8)
         y = conv3d(x, phase_weight(layer.weight.to(x.dtype)), bias, 1, 1)   # (B, 8, e_D + 1, ...)
+        if not interleaved:
+            return y
         cost = y.new_empty((B, 1, *size))                               # (B, 1, D, H, W), contiguous
         return interleave(y, cost)[:, 0]                                # (B, D, H, W)
 

@@ -210,10 +210,18 @@ class StereoNet(nn.Module):
         max_disp = check_max_disp("max_disp", self.config.max_disp, W)
         if self.config.cost == "learned":
             feat_left, feat_right = self.features(left), self.features(right)    # (B, F, H2, W2) each
-            # C0 (B, D, H, W) of the volume (B, 2F, D/2, H2, W2), which inference never builds
-            cost = self.cost_net.from_features(feat_left, feat_right, max_disp // 2, size=(max_disp, H, W))
-            del feat_left, feat_right
-            aggregated, streams = self._aggregate(cost, left, return_volumes)  # (B, D, H, W)
+            size = (max_disp, H, W)
+            if not return_volumes and isinstance(self.aggregation, TwoStream) \
+                    and self.cost_net.inferring(feat_left) and self.aggregation.filters_by_pixel(feat_left):
+                # Inference: the sum fusion reads C0 as layer 37's eight phases, never interleaved
+                phases = self.cost_net.phases(feat_left, feat_right, max_disp // 2, size)
+                del feat_left, feat_right
+                aggregated, streams = self.aggregation.from_phases(phases, left, size), {}
+            else:
+                # C0 (B, D, H, W) of the volume (B, 2F, D/2, H2, W2), which inference never builds
+                cost = self.cost_net.from_features(feat_left, feat_right, max_disp // 2, size=size)
+                del feat_left, feat_right
+                aggregated, streams = self._aggregate(cost, left, return_volumes)  # (B, D, H, W)
         else:
             raw = self._classical_cost(left, right, max_disp)               # (B, D, H, W) in [0, 1]
             scale = self.log_scale.exp()

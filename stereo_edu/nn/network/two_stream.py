@@ -16,7 +16,7 @@ from torch import nn
 
 from ...checks import check_positive_int, made_here
 from ...ref.impl import available
-from ...ref.network.two_stream import FUSIONS, MODES, check_fusion, check_mode, pixel_filter
+from ...ref.network.two_stream import FUSIONS, MODES, check_fusion, check_mode, phase_filter, pixel_filter
 from ..checks import check_cost, check_image
 
 __all__ = ["ProposalStream", "GuidanceStream", "TwoStream", "fuse", "guided_sum", "MODES", "FUSIONS"]
@@ -424,8 +424,7 @@ class TwoStream(nn.Module):
         B, D, H, W = cost.shape
         Gw = self.guidance(image) if self.mode != "no-guidance" else None          # (B, G, H, W)
         inference = not return_streams and not torch.is_grad_enabled()
-        if inference and self.mode == "two-stream" and self.fusion == "sum" and cost.device.type == "cpu" \
-                and cost.dtype in (torch.float32, torch.float64) and available():
+        if inference and self.filters_by_pixel(cost):
             return self._sum_by_pixel_filters(cost, Gw)
         slice_bytes = B * self.proposals * H * W * cost.element_size()
         if inference and D * slice_bytes > INFERENCE_CHUNK_BYTES:
@@ -455,20 +454,63 @@ class TwoStream(nn.Module):
         B, D, H, W = cost.shape
         return fuse(cost[:, None].expand(B, self.proposals, D, H, W), Gw, self.fusion)
 
+    def filters_by_pixel(self, cost: torch.Tensor) -> bool:
+        """Whether the aggregation of ``cost`` without autograd runs as one compiled filter per pixel
+        (:meth:`from_phases`): the sum fusion of the full model, on a CPU, float32 or float64."""
+        return self.mode == "two-stream" and self.fusion == "sum" and cost.device.type == "cpu" \
+            and cost.dtype in (torch.float32, torch.float64) and available()
+
+    @torch.no_grad()
+    def from_phases(self, phases: torch.Tensor, image: torch.Tensor,
+                    size: tuple[int, int, int]) -> torch.Tensor:
+        """The aggregated cost of the C0 whose phases :meth:`CostNet.phases
+        <stereo_edu.nn.network.cost_net.CostNet.phases>` gives, without C0 interleaved (inference).
+
+        Parameters
+        ----------
+        phases : (B, e_D, e_H, e_W, 8) float tensor
+            As :func:`stereo_edu.ref.network.two_stream.from_phases` reads them, one sample at a time.
+        image : (B, 3, H, W) float tensor
+            The left image.
+        size : (int, int, int)
+            C0's ``(D, H, W)``.
+
+        Returns
+        -------
+        cost : (B, D, H, W) tensor
+            ``self(C0, image)`` to rounding, where :meth:`filters_by_pixel` holds.
+        """
+        check_image(image)
+        if not self.filters_by_pixel(phases):
+            raise ValueError("TwoStream.from_phases needs the sum fusion of the full model on a CPU, "
+                             f"float32 or float64, got mode {self.mode!r}, fusion {self.fusion!r}, "
+                             f"{phases.dtype} on {phases.device}")
+        kernels, planes = self._pixel_kernels(self.guidance(image), phases.dtype)
+        with made_here():
+            out = [torch.from_numpy(phase_filter(p, size, k, b, impl="compiled"))
+                   for p, k, b in zip(phases.numpy(), kernels, planes, strict=True)]
+        return out[0][None] if len(out) == 1 else torch.stack(out)                 # (B, D, H, W)
+
+    def _pixel_kernels(self, Gw, dtype) -> tuple[list, list]:
+        """Each pixel's filter of the sum fusion, ``sum_g G_g K_g``, and bias, ``sum_g G_g b_g``: per
+        sample a ``(3, 3, 3, H, W)`` and an ``(H, W)`` array."""
+        weight, bias = (t.to(dtype) for t in self.proposal.kernel())               # (G, 4, 3, 3), (G,)
+        B, G, H, W = Gw.shape
+        kernels = torch.einsum("gaij,bghw->baijhw", weight[:, :3], Gw.to(dtype))   # (B, 3, 3, 3, H, W)
+        ones = Gw.new_ones(1, 1, H, W, dtype=dtype)
+        biases = torch.nn.functional.conv2d(ones, weight[:, 3:], bias, padding=1)   # (1, G, H, W)
+        planes = (Gw.to(dtype) * biases).sum(dim=1)                                 # (B, H, W)
+        return [t.detach().contiguous().numpy() for t in (kernels, planes)]
+
     def _sum_by_pixel_filters(self, cost, Gw):
         """The sum fusion at inference as one 3x3x3 filter per pixel, compiled
         (:func:`stereo_edu.ref.network.two_stream.pixel_filter`): ``sum_g G_g (K_g * C0 + b_g) =
         (sum_g G_g K_g) * C0 + sum_g G_g b_g``, no proposal volume."""
-        weight, bias = (t.to(cost.dtype) for t in self.proposal.kernel())           # (G, 4, 3, 3), (G,)
-        B, D, H, W = cost.shape
-        kernels = torch.einsum("gaij,bghw->baijhw", weight[:, :3], Gw)              # (B, 3, 3, 3, H, W)
-        ones = cost.new_ones(1, 1, H, W)
-        biases = torch.nn.functional.conv2d(ones, weight[:, 3:], bias, padding=1)   # (1, G, H, W)
-        planes = (Gw * biases).sum(dim=1)                                           # (B, H, W)
-        numpy = [t.detach().contiguous().numpy() for t in (cost, kernels, planes)]
+        kernels, planes = self._pixel_kernels(Gw, cost.dtype)
         with made_here():
-            out = [torch.from_numpy(pixel_filter(*one, impl="compiled")) for one in zip(*numpy, strict=True)]
-        return out[0][None] if B == 1 else torch.stack(out)                        # (B, D, H, W)
+            out = [torch.from_numpy(pixel_filter(c, k, b, impl="compiled"))
+                   for c, k, b in zip(cost.detach().contiguous().numpy(), kernels, planes, strict=True)]
+        return out[0][None] if len(out) == 1 else torch.stack(out)                 # (B, D, H, W)
 
     def _select_in_chunks(self, cost, Gw, chunk: int):
         """The same as the whole-volume path, ``chunk`` disparities at a time (inference only).

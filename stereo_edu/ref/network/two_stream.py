@@ -14,7 +14,8 @@ import numpy as np
 from ...checks import as_image, check_volume, describe
 from .layers import conv2d, conv3d, relu
 
-__all__ = ["MODES", "FUSIONS", "proposals", "guidance", "fuse", "pixel_filter", "two_stream"]
+__all__ = ["MODES", "FUSIONS", "proposals", "guidance", "fuse", "pixel_filter", "from_phases", "phase_filter",
+           "two_stream"]
 
 #: The full model and the two ablations of the paper's Table 3 (Scene Flow).
 MODES = ("two-stream", "no-guidance", "no-proposals")
@@ -249,6 +250,96 @@ def pixel_filter(cost: np.ndarray, kernels: np.ndarray, bias: np.ndarray | None 
             for c in range(3):
                 out += kernels[a, b, c] * padded[a:a + D, b:b + H, c:c + W]
     return out
+
+
+def _check_phases(phases, size) -> None:
+    """``phases`` is a float ``(e_D, e_H, e_W, 8)`` array that holds a cost of ``size`` ``(D, H, W)``."""
+    if not isinstance(phases, np.ndarray) or phases.ndim != 4 or phases.shape[3] != 8 \
+            or phases.dtype not in (np.float32, np.float64) \
+            or any(e < n // 2 + 1 for e, n in zip(phases.shape, size, strict=False)):
+        raise ValueError(f"phases must be a float (e_D, e_H, e_W, 8) array with each e >= n // 2 + 1 of "
+                         f"size {tuple(size)}, got {describe(phases)}")
+
+
+def from_phases(phases: np.ndarray, size: tuple[int, int, int]) -> np.ndarray:
+    """The cost ``(D, H, W)`` whose eight phases ``(d, y, x) mod 2`` ``phases`` holds side by side.
+
+    ``cost[d, y, x] = phases[(d + 1) // 2, (y + 1) // 2, (x + 1) // 2, ((d % 2) 2 + y % 2) 2 + x % 2]``:
+    the layout in which the network's last layer, a transposed convolution of stride 2, computes
+    its output by phase (:func:`stereo_edu.nn.network.cost_net.phase_weight`, channels last), read
+    by :func:`phase_filter` without the cost being made.
+
+    Parameters
+    ----------
+    phases : (e_D, e_H, e_W, 8) ndarray
+        ``e_D >= D // 2 + 1``, and the same for H and W.
+    size : (int, int, int)
+        ``(D, H, W)``.
+
+    Returns
+    -------
+    cost : (D, H, W) ndarray
+
+    Examples
+    --------
+    >>> phases = np.zeros((2, 2, 2, 8)); phases[0, 0, 1, 1] = 5.0      # phase (0, 0, 1), index 1 in x
+    >>> from_phases(phases, (2, 2, 2))[0, 0]
+    array([0., 5.])
+    """
+    _check_phases(phases, size)
+    d, y, x = np.ix_(*(np.arange(n) for n in size))
+    return phases[(d + 1) // 2, (y + 1) // 2, (x + 1) // 2, ((d % 2) * 2 + y % 2) * 2 + x % 2]
+
+
+def phase_filter(phases: np.ndarray, size: tuple[int, int, int], kernels: np.ndarray,
+                 bias: np.ndarray | None = None, *, impl: str = "auto") -> np.ndarray:
+    """:func:`pixel_filter` of the cost :func:`from_phases` would make, without making it.
+
+    How inference runs the sum fusion on the network's cost: its last layer leaves the cost as
+    eight phases, which the compiled filter reads in place of the cost interleaved.
+
+    Parameters
+    ----------
+    phases : (e_D, e_H, e_W, 8) float ndarray
+        As :func:`from_phases` takes them.
+    size : (int, int, int)
+        The cost's ``(D, H, W)``.
+    kernels : (3, 3, 3, H, W) float ndarray
+        As :func:`pixel_filter` takes them.
+    bias : (H, W) float ndarray, optional
+        Added at every disparity; zeros if None.
+    impl : {"auto", "compiled", "numpy"}
+        ``"numpy"``: the cost made, then :func:`pixel_filter`.
+
+    Returns
+    -------
+    out : (D, H, W) ndarray, the dtype of ``phases``
+
+    Examples
+    --------
+    >>> phases = np.random.default_rng(0).random((3, 3, 4, 8))
+    >>> centre = np.zeros((3, 3, 3, 4, 6)); centre[1, 1, 1] = 1.0
+    >>> bool(np.array_equal(phase_filter(phases, (4, 4, 6), centre, impl="numpy"),
+    ...                     from_phases(phases, (4, 4, 6))))
+    True
+    """
+    from ..impl import resolve
+
+    impl = resolve(impl)
+    if impl == "numpy":
+        return pixel_filter(from_phases(phases, size), kernels, bias, impl="numpy")
+    _check_phases(phases, size)
+    D, H, W = (int(n) for n in size)
+    if not isinstance(kernels, np.ndarray) or kernels.shape != (3, 3, 3, H, W):
+        raise ValueError(f"kernels must be a (3, 3, 3, H, W) = (3, 3, 3, {H}, {W}) array to match size, "
+                         f"got {describe(kernels)}")
+    bias = np.zeros((H, W), phases.dtype) if bias is None else bias
+    if not isinstance(bias, np.ndarray) or bias.shape != (H, W):
+        raise ValueError(f"bias must be an (H, W) = ({H}, {W}) array to match size, got {describe(bias)}")
+    from .._compiled.two_stream import phase_filter as compiled
+
+    as_array = (np.ascontiguousarray(a, dtype=phases.dtype) for a in (phases, kernels, bias))
+    return compiled(next(as_array), D, H, W, next(as_array), next(as_array))
 
 
 def two_stream(params: dict[str, np.ndarray], cost: np.ndarray, image: np.ndarray, *,
