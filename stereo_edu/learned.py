@@ -136,9 +136,9 @@ def _run(method: str, left, right, max_disp: int, checkpoint, default: Path, dev
 
 
 #: Memory: at inference (the sum fusion as one filter per pixel, the 3-D network in the channels-last
-#: layout, layers 19 and 21 from the features without the feature volume) the resident size's growth
-#: as tests/test_memory.py measures it, 285, 318, 427 and 818 planes at 420x640 (max_disp 48), 500x741
-#: (64 and 96) and 300x741 (192), fitted within 9 %, above the measure but at 48 (1 % below).
+#: layout, layers 19 and 21 from the features without the feature volume, C0 read as layer 37's
+#: phases) the resident size's growth as tests/test_memory.py measures it, 270, 318, 432 and 820
+#: planes at 420x640 (max_disp 48), 500x741 (64 and 96) and 300x741 (192), fitted within 8 %, above.
 @registry.register_matcher("two-stream", peak=(3.8, 100), cost="learned", measured="resident",
                            chapters=("07_evaluation",))
 def two_stream(left, right, max_disp: int, *, checkpoint=None, device: str = "cpu") -> np.ndarray:
