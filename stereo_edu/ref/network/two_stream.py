@@ -192,6 +192,18 @@ def fuse(proposals: np.ndarray, guidance: np.ndarray, fusion: str = "max") -> np
     return weighted.max(axis=0) if fusion == "max" else weighted.sum(axis=0)      # (D, H, W)
 
 
+def _check_filters(kernels, bias, H: int, W: int, dtype, against: str):
+    """``(kernels, bias)`` of a per-pixel filter checked against an (H, W) image, in ``dtype``; no bias: 0."""
+    if not isinstance(kernels, np.ndarray) or kernels.shape != (3, 3, 3, H, W):
+        raise ValueError(f"kernels must be a (3, 3, 3, H, W) = (3, 3, 3, {H}, {W}) array to match {against}, "
+                         f"got {describe(kernels)}")
+    bias = np.zeros((H, W), dtype) if bias is None else bias
+    if not isinstance(bias, np.ndarray) or bias.shape != (H, W):
+        raise ValueError(f"bias must be an (H, W) = ({H}, {W}) array to match {against}, "
+                         f"got {describe(bias)}")
+    return kernels.astype(dtype, copy=False), bias.astype(dtype, copy=False)
+
+
 def pixel_filter(cost: np.ndarray, kernels: np.ndarray, bias: np.ndarray | None = None, *,
                  impl: str = "auto") -> np.ndarray:
     """A 3x3x3 filter of the cost whose taps change from pixel to pixel, zero-padded.
@@ -232,13 +244,7 @@ def pixel_filter(cost: np.ndarray, kernels: np.ndarray, bias: np.ndarray | None 
     impl = resolve(impl)
     cost = check_volume("cost", cost)
     D, H, W = cost.shape
-    if not isinstance(kernels, np.ndarray) or kernels.shape != (3, 3, 3, H, W):
-        raise ValueError(f"kernels must be a (3, 3, 3, H, W) = (3, 3, 3, {H}, {W}) array to match cost, "
-                         f"got {describe(kernels)}")
-    bias = np.zeros((H, W), cost.dtype) if bias is None else bias
-    if not isinstance(bias, np.ndarray) or bias.shape != (H, W):
-        raise ValueError(f"bias must be an (H, W) = ({H}, {W}) array to match cost, got {describe(bias)}")
-    kernels, bias = kernels.astype(cost.dtype, copy=False), bias.astype(cost.dtype, copy=False)
+    kernels, bias = _check_filters(kernels, bias, H, W, cost.dtype, "cost")
     if impl == "compiled":
         from .._compiled.two_stream import pixel_filter as compiled
 
@@ -330,12 +336,7 @@ def phase_filter(phases: np.ndarray, size: tuple[int, int, int], kernels: np.nda
         return pixel_filter(from_phases(phases, size), kernels, bias, impl="numpy")
     _check_phases(phases, size)
     D, H, W = (int(n) for n in size)
-    if not isinstance(kernels, np.ndarray) or kernels.shape != (3, 3, 3, H, W):
-        raise ValueError(f"kernels must be a (3, 3, 3, H, W) = (3, 3, 3, {H}, {W}) array to match size, "
-                         f"got {describe(kernels)}")
-    bias = np.zeros((H, W), phases.dtype) if bias is None else bias
-    if not isinstance(bias, np.ndarray) or bias.shape != (H, W):
-        raise ValueError(f"bias must be an (H, W) = ({H}, {W}) array to match size, got {describe(bias)}")
+    kernels, bias = _check_filters(kernels, bias, H, W, phases.dtype, "size")
     from .._compiled.two_stream import phase_filter as compiled
 
     as_array = (np.ascontiguousarray(a, dtype=phases.dtype) for a in (phases, kernels, bias))
