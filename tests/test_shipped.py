@@ -303,3 +303,14 @@ def test_the_default_card_holds_the_scores_of_its_json():
             assert (cell == "" and value is None) or float(cell) == round(value, digits), (label, cell, value)
         seen += 1
     assert seen == len(CANDIDATES["pairs"]) + 1
+
+
+def test_the_default_card_holds_the_alphas_of_its_file():
+    """The card's table of alphas is the interpolation record of the default, rounded."""
+    card = (ROOT / "data" / "checkpoints" / "README.md").read_text()
+    section = card[card.index("## `two_stream_long_wise.pt`"):card.index("**How the parent was chosen.**")]
+    rows = {line.split("|")[1].strip(): [c.strip().strip("*") for c in line.strip().strip("|").split("|")[1:]]
+            for line in section.splitlines() if line.startswith(("| held-out", "| bad-2"))}
+    scores = load_checkpoint(DEFAULT_CHECKPOINT)[1]["extra"]["interpolation"]["scores"]
+    assert [float(c) for c in rows["held-out synthetic EPE px"]] == [round(r["epe"], 3) for r in scores]
+    assert [float(c) for c in rows["bad-2 %"]] == [round(r["bad2"], 2) for r in scores]
