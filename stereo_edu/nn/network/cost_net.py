@@ -194,12 +194,16 @@ class CostNet(nn.Module):
         check_feature_maps(feat_left, feat_right)
         if not self.inferring(feat_left):
             return self(feature_volume(feat_left, feat_right, max_disp), size=size)
+        max_disp, half = self._check_features(feat_left, max_disp)
+        return self._infer((feat_left, feat_right, max_disp), half, check_size(size, half))
+
+    def _check_features(self, feat_left: torch.Tensor, max_disp) -> tuple[int, tuple[int, int, int]]:
+        """``(D2, (D2, H2, W2))`` of features that :meth:`_infer` reads without their volume."""
         if feat_left.shape[1] != self.features:
             raise ValueError(f"feat_left must have features = {self.features} channels for "
                              f"CostNet(features={self.features}), got shape {tuple(feat_left.shape)}")
         max_disp = check_max_disp("max_disp", max_disp, feat_left.shape[-1])
-        half = (max_disp, *feat_left.shape[2:])
-        return self._infer((feat_left, feat_right, max_disp), half, check_size(size, half))
+        return max_disp, (max_disp, *feat_left.shape[2:])
 
     def inferring(self, x: torch.Tensor) -> bool:
         """Whether :meth:`forward` and :meth:`from_features` take the inference path (eval mode, no
@@ -260,10 +264,9 @@ class CostNet(nn.Module):
             (:func:`stereo_edu.ref.network.two_stream.from_phases`), ``e >= n // 2 + 1``.
         """
         check_feature_maps(feat_left, feat_right)
-        if not self.inferring(feat_left) or self.layer37.out_channels != 1:
+        if not self.inferring(feat_left):
             raise ValueError("CostNet.phases runs in eval mode, without autograd, on a CPU only")
-        max_disp = check_max_disp("max_disp", max_disp, feat_left.shape[-1])
-        half = (max_disp, *feat_left.shape[2:])
+        max_disp, half = self._check_features(feat_left, max_disp)
         y = self._infer((feat_left, feat_right, max_disp), half, check_size(size, half), interleaved=False)
         return y.permute(0, 2, 3, 4, 1)                                 # (B, e_D, e_H, e_W, 8)
 
