@@ -268,3 +268,82 @@ def test_threads_calling_at_once_get_their_own_results(rng):
     for got, want in zip(together, alone * 3, strict=True):
         for g, w in zip(got, want, strict=True):
             np.testing.assert_array_equal(g, w)
+
+
+# Penalty maps: P1 and P2 per pixel --------------------------------------------------------------
+
+MAP_OPTIONS = [dict(paths=8, adaptive_p2=True), dict(paths=8, adaptive_p2=False),
+               dict(paths=4, adaptive_p2=True), dict(paths=4, adaptive_p2=False)]
+
+
+@pytest.mark.parametrize("sgm_params", MAP_OPTIONS)
+@pytest.mark.parametrize("outside", ["worst", "mean"])
+def test_fused_constant_maps_equal_the_numbers_to_the_bit(rng, sgm_params, outside):
+    left, right = _pair(rng, (12, 19, 3), shift=2)
+    kw = dict(radius=1, outside=outside, **sgm_params)
+    scalars = dict(p1=0.1, p2=1.5)
+    for maps in [dict(p1=np.full((12, 19), 0.1), p2=1.5), dict(p1=0.1, p2=np.full((12, 19), 1.5)),
+                 dict(p1=np.full((12, 19), 0.1), p2=np.full((12, 19), 1.5))]:
+        for g, w in zip(fused.ad_census_sgm(left, right, 7, **kw, **maps),
+                        fused.ad_census_sgm(left, right, 7, **kw, **scalars), strict=True):
+            np.testing.assert_array_equal(g, w)
+        kw_volume = dict(kw, winners=True)
+        for g, w in zip(fused.ad_census_sgm_volume(left, right, 7, **kw_volume, **maps),
+                        fused.ad_census_sgm_volume(left, right, 7, **kw_volume, **scalars), strict=True):
+            np.testing.assert_array_equal(g, w)
+        sel = dict(subpixel="equiangular", lr_check=True)
+        np.testing.assert_array_equal(fused.ad_census_sgm_select(left, right, 7, **sel, **kw, **maps),
+                                      fused.ad_census_sgm_select(left, right, 7, **sel, **kw, **scalars))
+
+
+@pytest.mark.parametrize("sgm_params", MAP_OPTIONS + [dict(paths=[(0, -1), (1, 1)], adaptive_p2=True)])
+@pytest.mark.parametrize("outside", ["worst", "mean"])
+@pytest.mark.parametrize("shape, max_disp", [((12, 19, 3), 6), ((9, 8), 8)])
+def test_fused_with_maps_equals_the_stages(rng, sgm_params, outside, shape, max_disp):
+    """Random maps, P2's base below P1 at some pixels.  To the bit against the compiled SGM (the same
+    arithmetic in the same order); against the plain one, which sums the paths in another order,
+    the volume to float32 rounding and the winners exactly (no two hypotheses tie that closely here)."""
+    left, right = _pair(rng, shape, shift=2)
+    H, W = shape[:2]
+    params = dict(p1=rng.uniform(0, 0.3, (H, W)), p2=rng.uniform(0, 2.0, (H, W)), **sgm_params)
+    volume, *views = fused.ad_census_sgm_volume(left, right, max_disp, radius=1, outside=outside,
+                                                winners=True, **params)
+    cost = fused.ad_census_8bit(left, right, max_disp, radius=1, outside=outside)
+    grey = check_pair(left, right)[0]
+    compiled = sgm(cost, grey, **params, impl="compiled")
+    plain = sgm(cost, grey, **params, impl="plain")
+    np.testing.assert_array_equal(volume, compiled)
+    np.testing.assert_allclose(volume, plain, rtol=1e-5, atol=1e-5)
+    for got, want, want_plain in zip(views, wta_both_views(compiled), wta_both_views(plain), strict=True):
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(got, want_plain)
+    for g, w in zip(fused.ad_census_sgm(left, right, max_disp, radius=1, outside=outside, **params), views,
+                    strict=True):
+        np.testing.assert_array_equal(g, w)
+    assert not np.allclose(volume, sgm(cost, grey, p1=0.15, p2=1.0, **sgm_params))     # the maps do matter
+
+
+def test_fused_select_with_maps_equals_select_on_its_cost(rng):
+    right = rng.integers(0, 256, (13, 21, 3), dtype=np.uint8)
+    left = np.roll(right, 2, axis=1)
+    left[4:9, 6:12] = rng.integers(0, 256, (5, 6, 3))             # a patch the right view lacks
+    params = dict(p1=rng.uniform(0, 0.3, (13, 21)), p2=rng.uniform(0, 2.0, (13, 21)), adaptive_p2=True)
+    got = fused.ad_census_sgm_select(left, right, 7, radius=1, subpixel="parabola", lr_check=True, **params)
+    volume = sgm(fused.ad_census_8bit(left, right, 7, radius=1), check_pair(left, right)[0], **params)
+    np.testing.assert_array_equal(got, select(volume, subpixel="parabola", lr_check=True))
+
+
+@pytest.mark.parametrize("name", ["p1", "p2"])
+@pytest.mark.parametrize("value, match", [
+    (np.full((8, 11), 0.1), r"as a penalty map must be a float ndarray of the cost's \(H, W\) = \(8, 12\), "
+                            r"got an array of shape \(8, 11\)"),
+    (np.full((8, 12), np.nan), r"must hold finite values >= 0, got 96 NaN or infinite values"),
+    (np.full((8, 12), -1.0), r"must hold finite values >= 0, got a minimum of -1"),
+    (np.full((8, 12), 1 + 0j), r"must be a float ndarray .*dtype complex128"),
+    ([[0.1] * 12] * 8, r"or an \(H, W\) = \(8, 12\) ndarray \(a penalty map\), got a list"),
+])
+def test_fused_bad_penalty_maps(rng, name, value, match):
+    left, right = _pair(rng, (8, 12, 3))
+    for run in (fused.ad_census_sgm, fused.ad_census_sgm_volume, fused.ad_census_sgm_select):
+        with pytest.raises(ValueError, match=f"^{name} .*" + match):
+            run(left, right, 4, **{name: value})

@@ -181,3 +181,162 @@ def test_bad_options(rng, kwargs, match):
 def test_bad_cost(cost, match):
     with pytest.raises(ValueError, match=match):
         sgm(cost)
+
+
+# Penalty maps: P1 and P2 per pixel -----------------------------------------------------------------
+
+def _maps(rng, H, W):
+    """Random penalty maps on the scale of the defaults, P2's base below P1 at some pixels."""
+    return rng.uniform(0.0, 0.2, (H, W)), rng.uniform(0.0, 1.5, (H, W))
+
+
+def _p2_map_by_definition(left, r, p1, p2, adaptive):
+    """``max(P1(p), P2base(p) / max(1, |I(p) - I(p - r)|))``, the diff 1 where ``p - r`` is outside."""
+    grey = left.mean(axis=2) * 255
+    H, W = grey.shape
+    out = np.maximum(p1, p2)
+    for y in range(H):
+        for x in range(W):
+            yp, xp = y - r[0], x - r[1]
+            if adaptive and 0 <= yp < H and 0 <= xp < W:
+                out[y, x] = max(p1[y, x], p2[y, x] / max(1.0, abs(grey[y, x] - grey[yp, xp])))
+    return out
+
+
+def _path_by_loops_with_maps(cost, r, p1, p2map):
+    """:func:`_path_by_loops` with P1 read at the current pixel ``p``."""
+    D, H, W = cost.shape
+    dy, dx = r
+    L = cost.copy()
+    for y in range(H) if dy >= 0 else range(H - 1, -1, -1):
+        for x in range(W) if dx >= 0 else range(W - 1, -1, -1):
+            yp, xp = y - dy, x - dx
+            if 0 <= yp < H and 0 <= xp < W:
+                prev = L[:, yp, xp]
+                m = prev.min()
+                near = np.minimum(np.r_[np.inf, prev[:-1]], np.r_[prev[1:], np.inf]) + p1[y, x]
+                L[:, y, x] = cost[:, y, x] + np.minimum(np.minimum(prev, m + p2map[y, x]), near) - m
+    return L
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("paths", [4, 8])
+@pytest.mark.parametrize("adaptive", [False, True])
+@pytest.mark.parametrize("impl", IMPLS)
+def test_constant_maps_equal_the_numbers_to_the_bit(rng, dtype, paths, adaptive, impl):
+    cost = rng.random((6, 9, 8)).astype(dtype)
+    left = rng.integers(0, 256, (9, 8, 3), dtype=np.uint8)
+    kw = dict(paths=paths, adaptive_p2=adaptive, impl=impl)
+    want = sgm(cost, left, p1=0.1, p2=0.7, **kw)
+    for p1, p2 in [(np.full((9, 8), 0.1), 0.7), (0.1, np.full((9, 8), 0.7)),
+                   (np.full((9, 8), 0.1), np.full((9, 8), 0.7))]:
+        got = sgm(cost, left, p1=p1, p2=p2, **kw)
+        assert got.dtype == want.dtype
+        np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("r", DIRECTIONS_8)
+@pytest.mark.parametrize("adaptive", [False, True])
+def test_one_path_with_maps_equals_the_loops(rng, r, adaptive):
+    cost = rng.random((4, 5, 7))
+    left = rng.random((5, 7, 3)).astype(np.float32)
+    p1, p2 = _maps(rng, 5, 7)
+    want = _path_by_loops_with_maps(cost, r, p1, _p2_map_by_definition(left.astype(np.float64), r, p1, p2,
+                                                                        adaptive))
+    for impl in IMPLS:
+        got = sgm(cost, left, p1=p1, p2=p2, paths=[r], adaptive_p2=adaptive, impl=impl)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("paths", [4, 8, [(1, -1), (0, -1), (-1, 1)]])
+@pytest.mark.parametrize("adaptive", [False, True])
+@pytest.mark.parametrize("shape", [(6, 9, 8), (1, 17, 5), (3, 8, 1), (5, 1, 11)])
+def test_compiled_and_fast_equal_plain_with_maps(rng, dtype, paths, adaptive, shape):
+    D, H, W = shape
+    cost = rng.random(shape).astype(dtype)
+    left = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+    p1, p2 = _maps(rng, H, W)
+    kw = dict(p1=p1, p2=p2, paths=paths, adaptive_p2=adaptive)
+    plain = sgm(cost, left, **kw, impl="plain")
+    tol = dict(rtol=1e-5, atol=1e-5) if dtype == np.float32 else dict(rtol=1e-12, atol=1e-12)
+    for impl in ("compiled", "fast"):
+        got = sgm(cost, left, **kw, impl=impl)
+        assert got.dtype == plain.dtype == dtype
+        np.testing.assert_allclose(got, plain, **tol)
+    if min(D, H, W) > 1:                                               # the maps do matter
+        assert not np.allclose(plain, sgm(cost, left, p1=0.1, p2=0.75, paths=paths, adaptive_p2=adaptive))
+
+
+@pytest.mark.parametrize("r", [(0, 1), (1, 1), (-1, 0)])
+@pytest.mark.parametrize("impl", IMPLS)
+def test_a_huge_penalty_keeps_the_disparity_of_the_previous_pixel(rng, r, impl):
+    """P1(p) = 1e6 with P2's base 0.4 < P1 there: P2 = max(P1, ...) too, so no change of d into
+    ``p`` pays off and ``L_r(p, d) = C(p, d) + L_r(p - r, d) - min_k L_r(p - r, k)``."""
+    cost = rng.random((5, 6, 7))
+    left = rng.random((6, 7, 3))
+    p1 = np.full((6, 7), 0.05)
+    p1[3, 4] = 1e6
+    L = sgm(cost, left, p1=p1, p2=0.4, paths=[r], adaptive_p2=True, impl=impl)
+    prev = L[:, 3 - r[0], 4 - r[1]]
+    np.testing.assert_allclose(L[:, 3, 4], cost[:, 3, 4] + prev - prev.min(), rtol=1e-12)
+    free = sgm(cost, left, p1=0.05, p2=0.4, paths=[r], adaptive_p2=True, impl=impl)[:, 3, 4]
+    assert not np.allclose(free, L[:, 3, 4])                          # the scalar P1 lets d change
+
+
+@pytest.mark.parametrize("r", [(0, 1), (0, -1), (1, 0), (-1, 0)])
+@pytest.mark.parametrize("impl", IMPLS)
+def test_zero_penalties_on_a_line_cut_the_path_there(rng, r, impl):
+    """P1 = P2 = 0 on one line across the path: there ``L_r = C`` (Eq. 13's min is
+    ``min_k L_r(p - r, k)``, which cancels), so from it on the path is the one that starts on it."""
+    cost = rng.random((5, 8, 9))
+    p1, p2 = _maps(rng, 8, 9)
+    axis, at = (1, 4) if r[0] == 0 else (0, 3)                 # column 4 across x, row 3 across y
+    line, rest = [slice(None)] * 2, [slice(None)] * 2
+    line[axis] = at
+    rest[axis] = slice(at, None) if max(r) > 0 else slice(0, at + 1)
+    line, rest = tuple(line), tuple(rest)
+    p1[line] = p2[line] = 0
+    got = sgm(cost, p1=p1, p2=p2, paths=[r], impl=impl)
+    np.testing.assert_allclose(got[(slice(None), *line)], cost[(slice(None), *line)], rtol=1e-12, atol=1e-12)
+    alone = sgm(cost[(slice(None), *rest)], p1=p1[rest], p2=p2[rest], paths=[r], impl=impl)
+    np.testing.assert_allclose(got[(slice(None), *rest)], alone, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["p1", "p2"])
+@pytest.mark.parametrize("value, match", [
+    (np.full((5, 6), 0.1), r"as a penalty map must be a float ndarray of the cost's \(H, W\) = \(5, 7\), "
+                           r"got an array of shape \(5, 6\) and dtype float64"),
+    (np.full((1, 5, 7), 0.1), r"\(H, W\) = \(5, 7\), got an array of shape \(1, 5, 7\)"),
+    (np.full((5, 7), True), r"must be a float ndarray .*, got an array of shape \(5, 7\) and dtype bool"),
+    (np.full((5, 7), "a"), r"must be a float ndarray .*dtype <U1"),
+    (np.where(np.eye(5, 7) > 0, np.nan, 0.1), r"must hold finite values >= 0, got 5 NaN or infinite values"),
+    (np.full((5, 7), np.inf), r"must hold finite values >= 0, got 35 NaN or infinite values"),
+    (np.full((5, 7), -0.25), r"must hold finite values >= 0, got a minimum of -0\.25"),
+    ([[0.1] * 7] * 5, r"must be a number >= 0.* or an \(H, W\) = \(5, 7\) ndarray \(a penalty map\), "
+                      r"got a list: pass np\.asarray"),
+])
+@pytest.mark.parametrize("impl", IMPLS)
+def test_bad_penalty_maps(rng, name, value, match, impl):
+    cost = rng.random((4, 5, 7))
+    with pytest.raises(ValueError, match=f"^{name} .*" + match):
+        sgm(cost, **{name: value}, impl=impl)
+
+
+def test_a_map_needs_no_order_of_p1_and_p2_and_a_0d_array_is_a_number(rng):
+    cost = rng.random((4, 5, 7))
+    sgm(cost, p1=np.full((5, 7), 0.5), p2=0.1)                         # P2 = max(P1, 0.1) = 0.5
+    np.testing.assert_array_equal(sgm(cost, p1=np.full((5, 7), 0.5), p2=0.1), sgm(cost, p1=0.5, p2=0.5))
+    np.testing.assert_array_equal(sgm(cost, p1=np.array(0.1), p2=np.float32(0.5)), sgm(cost, p1=0.1, p2=0.5))
+    with pytest.raises(ValueError, match=r"p2 must be a number >= 0\.2, got 0\.1"):
+        sgm(cost, p1=np.array(0.2), p2=0.1)
+
+
+def test_maps_are_not_changed(rng):
+    cost = rng.random((4, 5, 7)).astype(np.float32)
+    p1, p2 = _maps(rng, 5, 7)
+    kept = p1.copy(), p2.copy()
+    for impl in IMPLS:
+        sgm(cost, rng.random((5, 7)), p1=p1, p2=p2, adaptive_p2=True, impl=impl)
+    np.testing.assert_array_equal(p1, kept[0])
+    np.testing.assert_array_equal(p2, kept[1])

@@ -127,9 +127,10 @@ def _min_at(bits, x):
 
 
 @_jit
-def _horizontal(cost, L, p2row, p1, forward, acc, add, scratch):
+def _horizontal(cost, L, p2row, p1row, forward, acc, add, scratch):
     """The path along the row (W, D) ``cost``: ``L`` (W, D + 2) with infinite guard columns;
-    ``acc`` (W, D) gets L_r added (or assigned, if not ``add``).  ``scratch`` (1,) float32."""
+    ``acc`` (W, D) gets L_r added (or assigned, if not ``add``); ``p2row``, ``p1row`` (W,) the row's
+    penalties.  ``scratch`` (1,) float32."""
     W, D = cost.shape
     bits, mb = L.view(np.int32), scratch.view(np.int32)
     x0, x1, step = (0, W, 1) if forward else (W - 1, -1, -1)
@@ -137,14 +138,15 @@ def _horizontal(cost, L, p2row, p1, forward, acc, add, scratch):
     mb[0] = _min_at(bits, x0)
     for x in range(x0 + step, x1, step):
         m = scratch[0]
-        _step(cost, x, L, x - step, L, m + p2row[x], p1, m, acc, add)
+        _step(cost, x, L, x - step, L, m + p2row[x], p1row[x], m, acc, add)
         mb[0] = _min_at(bits, x)
 
 
 @_jit
-def _vertical(cost, prev, cur, m_prev, m_cur, p2row, p1, dx, first, acc, add):
+def _vertical(cost, prev, cur, m_prev, m_cur, p2row, p1row, dx, first, acc, add):
     """A path entering the row from ``(y - dy, x - dx)``: ``prev``, ``cur`` (W, D + 2) its L_r on the
-    previous and this row (infinite guard columns), ``m_prev``, ``m_cur`` (W,) their minima over d."""
+    previous and this row (infinite guard columns), ``m_prev``, ``m_cur`` (W,) their minima over d;
+    ``p2row``, ``p1row`` (W,) the row's penalties."""
     W, D = cost.shape
     bits, m_bits = cur.view(np.int32), m_cur.view(np.int32)
     for x in range(W):
@@ -153,7 +155,7 @@ def _vertical(cost, prev, cur, m_prev, m_cur, p2row, p1, dx, first, acc, add):
             _start(cost, x, cur, acc, add)
         else:
             m = m_prev[xp]
-            _step(cost, x, prev, xp, cur, m + p2row[x], p1, m, acc, add)
+            _step(cost, x, prev, xp, cur, m + p2row[x], p1row[x], m, acc, add)
         m_bits[x] = _min_at(bits, x)
 
 
@@ -245,9 +247,9 @@ def _pass(words_l, words_r, image_l, image_r, table, invalid, mean_outside, use,
     the sum of four paths' L_r, ORDER[0:4] top down or ORDER[4:8] bottom up.
 
     ``rows`` (2, 3, W, D + 2) and ``m`` (2, 3, W) carry the vertical paths from one call to the
-    next.  ``p1``, ``p2`` are float64, as :func:`.sgm.p2_row` takes them to make each row's P2
-    (from the (H, W) ``grey`` if ``adaptive``); the steps take ``p1`` in float32.  In the first
-    half of a pass (``store`` row not yet written by the other pass) a row's sum goes to
+    next.  ``p1``, ``p2`` are (1, 1) or (H, W) float64, as :func:`.sgm.p2_row` takes them to make each
+    row's P2 (from the (H, W) ``grey`` if ``adaptive``); the steps take each pixel's ``p1`` in float32.
+    In the first half of a pass (``store`` row not yet written by the other pass) a row's sum goes to
     ``store[y]``; in the second, where the other pass stored it, the two are added and both
     views' argmin taken into ``disp_l``, ``disp_r``.
     """
@@ -261,9 +263,12 @@ def _pass(words_l, words_r, image_l, image_r, table, invalid, mean_outside, use,
     L = np.full((W, D + 2), np.inf, np.float32)
     scratch, s = np.empty(1, np.float32), np.empty(D, np.float32)
     best_r, arg_r = np.empty(W, np.float32), np.empty(W, np.int32)
-    p2rows, p1f = np.empty((4, W), np.float32), np.float32(p1)
+    p2rows, p1row = np.empty((4, W), np.float32), np.empty(W, np.float32)
     for i in range(i0, i1):
         y = H - 1 - i if backward else i
+        row1, map1 = p1[y] if p1.shape[0] > 1 else p1[0], p1.shape[1] > 1
+        for x in range(W):
+            p1row[x] = np.float32(row1[x if map1 else 0])
         _row_inputs(words_l, image_l, y, wl, il, False)
         _row_inputs(words_r, image_r, y, wr, ir, True)
         _cost_row(wl, wr, il, ir, table, invalid, mean_outside, hamming, total, cost)
@@ -274,13 +279,13 @@ def _pass(words_l, words_r, image_l, image_r, table, invalid, mean_outside, use,
         acc = own if combine else store[y]
         add = False
         if use[k0]:
-            _horizontal(cost, L, p2rows[0], p1f, not backward, acc, add, scratch)
+            _horizontal(cost, L, p2rows[0], p1row, not backward, acc, add, scratch)
             add = True
         for j in range(3):
             k = k0 + 1 + j
             if use[k]:
                 _vertical(cost, rows[i % 2, j], rows[1 - i % 2, j], m[i % 2, j], m[1 - i % 2, j],
-                          p2rows[1 + j], p1f, DX[k], i == 0, acc, add)
+                          p2rows[1 + j], p1row, DX[k], i == 0, acc, add)
                 add = True
         if not add:                                 # no path of this half is used
             acc[:] = 0
@@ -316,8 +321,9 @@ def sgm_wta(words_l, words_r, image_l, image_r, table, invalid, mean_outside, us
         There, the mean of the pixel's other hypotheses instead of ``invalid``.
     use : (8,) bool ndarray
         Which directions of :data:`.sgm.ORDER` to run.
-    p1, p2 : float
-        SGM's penalties, float64.
+    p1, p2 : (1, 1) or (H, W) float64 ndarray
+        SGM's penalties (P2's base), one for every pixel or one per pixel
+        (:func:`.sgm.penalty_array`).
     grey : (H, W) float64 ndarray
         The left view's grey levels, for the adaptive P2.
     adaptive : bool

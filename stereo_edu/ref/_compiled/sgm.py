@@ -33,9 +33,9 @@ _jit = numba.njit(cache=True, nogil=True, fastmath={"nnan", "nsz"})
 
 @_jit
 def _step(out, cost, prev, lower, upper, m, p2, p1):
-    """Eq. 13 on n values: ``out = cost + min(prev, m + p2, min(lower, upper) + p1) - m``."""
+    """Eq. 13 on n values: ``out = cost + min(prev, m + p2, min(lower, upper) + p1) - m``, all (n,)."""
     for i in range(out.size):
-        out[i] = cost[i] + min(min(prev[i], m[i] + p2[i]), min(lower[i], upper[i]) + p1) - m[i]
+        out[i] = cost[i] + min(min(prev[i], m[i] + p2[i]), min(lower[i], upper[i]) + p1[i]) - m[i]
 
 
 #: Rows per block of a pass: the block's horizontal paths run first, then the others, while
@@ -45,7 +45,8 @@ ROWS = 8
 
 @_jit
 def _horizontal(cost, out, y, p1, p2, forward, lt, ct):
-    """The path along x of row ``y``, added into ``out[:, y]``.
+    """The path along x of row ``y``, added into ``out[:, y]``; ``p1`` (H, W) and ``p2`` (H, W) the
+    penalties of each pixel.
 
     ``ct`` and ``lt`` are (W, D + 2) buffers: ``ct[x, d + 1]`` the row's cost, ``lt`` its L_r,
     with infinite guards at ``d = 0`` and ``D + 1`` so that the neighbours ``d - 1`` and
@@ -65,13 +66,13 @@ def _horizontal(cost, out, y, p1, p2, forward, lt, ct):
     for d in range(1, D + 1):
         first[d] = cfirst[d]
         m = min(m, cfirst[d])
-    p2y = p2[y]
+    p1y, p2y = p1[y], p2[y]
     for x in range(x0 + step, x1, step):
         prev, cur, cx = lt[x - step], lt[x], ct[x]
-        jump = m + p2y[x]
+        jump, p1x = m + p2y[x], p1y[x]
         mn = inf
         for d in range(1, D + 1):
-            v = cx[d] + min(min(prev[d], jump), min(prev[d - 1], prev[d + 1]) + p1) - m
+            v = cx[d] + min(min(prev[d], jump), min(prev[d - 1], prev[d + 1]) + p1x) - m
             cur[d] = v
             mn = min(mn, v)
         m = mn
@@ -86,7 +87,8 @@ def _vertical(cost, out, y, prev, cur, m, p1, p2, dx, first):
     """Row ``y`` of a path with dy != 0, added into ``out[:, y]``.
 
     ``prev``, ``cur`` are (D + 2, W) rows of L_r with infinite guard rows 0 and D + 1;
-    ``m`` (W,) holds the minimum over d of ``prev`` on entry and of ``cur`` on return.
+    ``m`` (W,) holds the minimum over d of ``prev`` on entry and of ``cur`` on return; ``p1`` (H, W)
+    and ``p2`` (H, W) the penalties of each pixel.
     """
     D, H, W = cost.shape
     lo, hi = (W, W) if first else (max(dx, 0), W + min(dx, 0))   # pixels whose p - r is inside
@@ -96,7 +98,7 @@ def _vertical(cost, out, y, prev, cur, m, p1, p2, dx, first):
         od[:lo] = cd[:lo]                           # a path starts where p - r is outside
         od[hi:] = cd[hi:]
         _step(od[lo:hi], cd[lo:hi], prev[d + 1, a:b], prev[d, a:b], prev[d + 2, a:b], m[a:b],
-              p2[y, lo:hi], p1)
+              p2[y, lo:hi], p1[y, lo:hi])
     m[:] = cur[1]
     for d in range(D):
         od, acc = cur[d + 1], out[d, y]
@@ -142,7 +144,8 @@ def _pass(cost, out, use, p1, p2, backward):
 
 @numba.njit(cache=True, parallel=True, nogil=True)
 def sgm8(cost, use, p1, p2, scale):
-    """``scale * sum_r L_r`` over the directions of ORDER that ``use`` (8,) marks; ``p2`` (8, H, W).
+    """``scale * sum_r L_r`` over the directions of ORDER that ``use`` (8,) marks; ``p1`` (H, W),
+    ``p2`` (8, H, W).
 
     Parameters
     ----------
@@ -150,8 +153,8 @@ def sgm8(cost, use, p1, p2, scale):
         Contiguous, without NaN; not changed.
     use : (8,) bool ndarray
         Which directions of :data:`ORDER` to run.
-    p1 : float
-        The penalty of a 1 px change, in the cost's dtype.
+    p1 : (H, W) ndarray
+        The penalty of a 1 px change into each pixel, in the cost's dtype.
     p2 : (8, H, W) ndarray
         The penalty of a larger change, per direction of :data:`ORDER` and pixel, in the
         cost's dtype.
@@ -178,11 +181,18 @@ def sgm8(cost, use, p1, p2, scale):
     return total
 
 
+def penalty_array(penalty) -> np.ndarray:
+    """A checked penalty as :func:`p2_row` reads it: a number as a (1, 1) float64 array, which
+    broadcasts as NumPy would, a map as its (H, W) float64 self (one compiled version for both)."""
+    return np.full((1, 1), penalty) if np.ndim(penalty) == 0 else np.ascontiguousarray(penalty, np.float64)
+
+
 @_jit
 def p2_row(grey, y, k, p1, p2, adaptive, out):
-    """Row ``y`` of the P2 map of direction ``ORDER[k]`` into ``out`` (W,): ``p2``, or if ``adaptive``
-    ``max(p1, p2 / max(1, |grey(p) - grey(p - r)|))`` from (H, W) float64 ``grey``, in float64 as
-    :func:`stereo_edu.ref.classical.sgm._p2_maps` computes it (``p2`` where ``p - r`` is outside).
+    """Row ``y`` of the P2 map of direction ``ORDER[k]`` into ``out`` (W,): ``max(p1, p2)``, or if
+    ``adaptive`` ``max(p1, p2 / max(1, |grey(p) - grey(p - r)|))`` from (H, W) float64 ``grey``, in
+    float64 as :func:`stereo_edu.ref.classical.sgm._p2_maps` computes it (``max(p1, p2)`` where
+    ``p - r`` is outside), ``p1`` and ``p2`` read at ``p``.
 
     Parameters
     ----------
@@ -192,8 +202,9 @@ def p2_row(grey, y, k, p1, p2, adaptive, out):
         The row.
     k : int
         The direction, an index of :data:`ORDER`.
-    p1, p2 : float
-        SGM's penalties, float64.
+    p1, p2 : (1, 1) or (H, W) float64 ndarray
+        SGM's penalties (P2's base) as :func:`penalty_array` makes them: one value for every
+        pixel, or one per pixel.
     adaptive : bool
         Lower P2 across intensity edges; else ``max(p1, p2)`` everywhere.
     out : (W,) float ndarray
@@ -201,24 +212,27 @@ def p2_row(grey, y, k, p1, p2, adaptive, out):
     """
     H, W = grey.shape
     dy, dx = ORDER[k]
+    row1, row2 = p1[y] if p1.shape[0] > 1 else p1[0], p2[y] if p2.shape[0] > 1 else p2[0]
+    map1, map2 = p1.shape[1] > 1, p2.shape[1] > 1
     for x in range(W):
         diff = 1.0
         if adaptive and 0 <= y - dy < H and 0 <= x - dx < W:
             diff = abs(grey[y, x] - grey[y - dy, x - dx])
-        out[x] = max(p1, p2 / max(diff, 1.0))
+        out[x] = max(row1[x if map1 else 0], row2[x if map2 else 0] / max(diff, 1.0))
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
 def _p2_maps(grey, p1, p2, use, out):
-    """``out[k]`` (8, H, W): :func:`p2_row` of every row, adaptive for the directions ``use`` marks."""
+    """``out[k]`` (8, H, W): :func:`p2_row` of every row, adaptive for the directions ``use`` marks;
+    ``p1``, ``p2`` as :func:`penalty_array` makes them."""
     n, H, W = out.shape
     for y in numba.prange(H):
         for k in range(n):
             p2_row(grey, y, k, p1, p2, use[k], out[k, y])
 
 
-def p2_stack(grey, dirs, p1: float, p2: float, shape, dtype) -> np.ndarray:
-    """(8, H, W) P2 of each direction of ORDER: ``p2`` everywhere, or with ``grey``
+def p2_stack(grey, dirs, p1, p2, shape, dtype) -> np.ndarray:
+    """(8, H, W) P2 of each direction of ORDER: ``max(p1, p2)`` everywhere, or with ``grey``
     (:func:`stereo_edu.ref.classical.sgm.grey_levels`) the adaptive P2 on the directions ``dirs``.
 
     Parameters
@@ -227,9 +241,10 @@ def p2_stack(grey, dirs, p1: float, p2: float, shape, dtype) -> np.ndarray:
         Grey levels 0..255 of the left view, for the adaptive P2; None for a constant P2.
     dirs : sequence of (dy, dx)
         The directions that run (:func:`stereo_edu.ref.classical.sgm.check_paths`); the others get
-        ``max(p1, p2)`` with ``grey``, ``p2`` without.
-    p1, p2 : float
-        SGM's penalties.
+        ``max(p1, p2)``.
+    p1, p2 : float or (H, W) float64 ndarray
+        SGM's checked penalties (:func:`stereo_edu.ref.classical.sgm.check_penalties`): numbers,
+        or maps of one per pixel.
     shape : (int, int)
         ``(H, W)``.
     dtype : numpy dtype
@@ -241,13 +256,13 @@ def p2_stack(grey, dirs, p1: float, p2: float, shape, dtype) -> np.ndarray:
     """
     out = np.empty((len(ORDER), *shape), dtype)
     if grey is None:
-        out[:] = p2
+        out[:] = np.maximum(p1, p2)                 # two numbers: p2, which is >= p1
     else:
-        _p2_maps(grey, p1, p2, np.array([r in dirs for r in ORDER]), out)
+        _p2_maps(grey, penalty_array(p1), penalty_array(p2), np.array([r in dirs for r in ORDER]), out)
     return out
 
 
-def sgm(cost: np.ndarray, dirs, p1: float, p2: np.ndarray) -> np.ndarray:
+def sgm(cost: np.ndarray, dirs, p1, p2: np.ndarray) -> np.ndarray:
     """``(1 / n) sum_r L_r`` over the ``n`` directions ``dirs`` of the caller's checked float32 or
     float64 ``cost`` (D, H, W), with :func:`p2_stack`'s ``p2`` (8, H, W) in the cost's dtype.
 
@@ -257,8 +272,8 @@ def sgm(cost: np.ndarray, dirs, p1: float, p2: np.ndarray) -> np.ndarray:
         Checked matching cost; lower is better.
     dirs : sequence of (dy, dx)
         The directions of :data:`ORDER` to run.
-    p1 : float
-        The penalty of a 1 px change.
+    p1 : float or (H, W) ndarray
+        The penalty of a 1 px change: one for every pixel, or a map of one per pixel.
     p2 : (8, H, W) ndarray
         :func:`p2_stack` in the cost's dtype.
 
@@ -269,4 +284,5 @@ def sgm(cost: np.ndarray, dirs, p1: float, p2: np.ndarray) -> np.ndarray:
     """
     use = np.array([r in dirs for r in ORDER])
     dtype = cost.dtype.type
-    return sgm8(np.ascontiguousarray(cost), use, dtype(p1), p2, dtype(1 / len(dirs)))
+    p1 = np.ascontiguousarray(np.broadcast_to(np.asarray(p1, dtype), cost.shape[1:]))     # (H, W)
+    return sgm8(np.ascontiguousarray(cost), use, p1, p2, dtype(1 / len(dirs)))

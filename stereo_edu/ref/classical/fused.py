@@ -163,8 +163,9 @@ def ad_census_8bit(left, right, max_disp: int, *, radius: int = 3, lambda_census
 
 
 def ad_census_sgm(left, right, max_disp: int, *, radius: int = 3, lambda_census: float = 0.3,
-                  lambda_ad: float = 0.1, p1: float = _sgm.DEFAULT_P1, p2: float = _sgm.DEFAULT_P2, paths=8,
-                  adaptive_p2: bool = False, outside: str = "worst") -> tuple[np.ndarray, np.ndarray]:
+                  lambda_ad: float = 0.1, p1: float | np.ndarray = _sgm.DEFAULT_P1,
+                  p2: float | np.ndarray = _sgm.DEFAULT_P2, paths=8, adaptive_p2: bool = False,
+                  outside: str = "worst") -> tuple[np.ndarray, np.ndarray]:
     """Winner-take-all disparities of both views after AD-Census and SGM, in one compiled pass.
 
     Parameters
@@ -179,7 +180,8 @@ def ad_census_sgm(left, right, max_disp: int, *, radius: int = 3, lambda_census:
         The cost where ``x - d < 0``: :data:`~stereo_edu.ref.cost.INVALID`, or the mean of the
         pixel's other hypotheses (:func:`stereo_edu.ref.cost.outside_mean`).
     p1, p2, paths, adaptive_p2
-        SGM's, as in :func:`stereo_edu.ref.classical.sgm.sgm`.
+        SGM's, as in :func:`stereo_edu.ref.classical.sgm.sgm`: ``p1`` and ``p2`` numbers or
+        (H, W) penalty maps.
 
     Returns
     -------
@@ -203,9 +205,9 @@ def ad_census_sgm(left, right, max_disp: int, *, radius: int = 3, lambda_census:
 
 
 def ad_census_sgm_volume(left, right, max_disp: int, *, radius: int = 3, lambda_census: float = 0.3,
-                         lambda_ad: float = 0.1, p1: float = _sgm.DEFAULT_P1, p2: float = _sgm.DEFAULT_P2,
-                         paths=8, adaptive_p2: bool = False, outside: str = "worst",
-                         layout: str = "dhw", winners: bool = False):
+                         lambda_ad: float = 0.1, p1: float | np.ndarray = _sgm.DEFAULT_P1,
+                         p2: float | np.ndarray = _sgm.DEFAULT_P2, paths=8, adaptive_p2: bool = False,
+                         outside: str = "worst", layout: str = "dhw", winners: bool = False):
     """The aggregated volume of AD-Census and SGM by the compiled pass (8-bit images only).
 
     ``layout`` ``"dhw"`` gives the library's ``(D, H, W)``,
@@ -221,7 +223,8 @@ def ad_census_sgm_volume(left, right, max_disp: int, *, radius: int = 3, lambda_
     radius, lambda_census, lambda_ad
         The cost's, as in :func:`stereo_edu.ref.cost.ad_census`.
     p1, p2, paths, adaptive_p2
-        SGM's, as in :func:`stereo_edu.ref.classical.sgm.sgm`.
+        SGM's, as in :func:`stereo_edu.ref.classical.sgm.sgm`: ``p1`` and ``p2`` numbers or
+        (H, W) penalty maps.
     outside : {"worst", "mean"}
         The cost where ``x - d < 0``, as in :func:`ad_census_sgm`.
     layout : {"dhw", "hwd"}
@@ -259,8 +262,9 @@ def ad_census_sgm_volume(left, right, max_disp: int, *, radius: int = 3, lambda_
 
 def ad_census_sgm_select(left, right, max_disp: int, *, subpixel: bool | str | None = False,
                          lr_check: bool = False, lr_threshold: float = 1.0, radius: int = 3,
-                         lambda_census: float = 0.3, lambda_ad: float = 0.1, p1: float = _sgm.DEFAULT_P1,
-                         p2: float = _sgm.DEFAULT_P2, paths=8, adaptive_p2: bool = False,
+                         lambda_census: float = 0.3, lambda_ad: float = 0.1,
+                         p1: float | np.ndarray = _sgm.DEFAULT_P1, p2: float | np.ndarray = _sgm.DEFAULT_P2,
+                         paths=8, adaptive_p2: bool = False,
                          outside: str = "worst") -> np.ndarray:
     """The left view's disparity after AD-Census, SGM and the selection of ``stereo_edu.select``.
 
@@ -289,7 +293,8 @@ def ad_census_sgm_select(left, right, max_disp: int, *, subpixel: bool | str | N
     radius, lambda_census, lambda_ad
         The cost's, as in :func:`stereo_edu.ref.cost.ad_census`.
     p1, p2, paths, adaptive_p2
-        SGM's, as in :func:`stereo_edu.ref.classical.sgm.sgm`.
+        SGM's, as in :func:`stereo_edu.ref.classical.sgm.sgm`: ``p1`` and ``p2`` numbers or
+        (H, W) penalty maps.
     outside : {"worst", "mean"}
         The cost where ``x - d < 0``, as in :func:`ad_census_sgm`.
 
@@ -415,18 +420,17 @@ def _sgm_wta(left, right, max_disp, fit, radius, lambda_census, lambda_ad, p1, p
     with ``keep`` also the aggregated volume, (H, W, D), as a fourth value."""
     _need_numba()
     from .._compiled.fused import FITS, sgm_wta
-    from .._compiled.sgm import ORDER
+    from .._compiled.sgm import ORDER, penalty_array
 
     left, right, max_disp, inputs, tables = _inputs(left, right, max_disp, radius, lambda_census, lambda_ad,
                                                     outside)
     H, W, _ = left.shape
-    p1 = check_number("p1", p1, 0.0, lo_open=False)
-    p2 = check_number("p2", p2, p1, lo_open=False)
+    p1, p2 = _sgm.check_penalties(p1, p2, (H, W))
     adaptive = check_bool("adaptive_p2", adaptive_p2)
     dirs = _sgm.check_paths(paths)
     grey = _sgm.grey_levels(left)                                # for adaptive P2
     use = np.array([r in dirs for r in ORDER])
     store = _scratch((H, W, max_disp))
-    out = sgm_wta(*inputs, *tables, use, p1, p2, grey, adaptive, np.float32(1 / len(dirs)), store, FITS[fit],
-                  keep)
+    out = sgm_wta(*inputs, *tables, use, penalty_array(p1), penalty_array(p2), grey, adaptive,
+                  np.float32(1 / len(dirs)), store, FITS[fit], keep)
     return (*out, store) if keep else out
