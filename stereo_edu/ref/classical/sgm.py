@@ -1,13 +1,13 @@
 """Semi-global matching: a cost volume aggregated along straight 1D paths.
 
 Each path ``r`` runs a dynamic programme along its scanlines that pays ``P1``
-for a disparity change of one pixel and ``P2`` for any larger jump; the paths
-are summed.  The fast implementation steps through each path one whole line
-at a time, in a layout where that line is a block of contiguous rows, and
-writes into preallocated buffers; ``impl="plain"`` is the same recursion
-written for reading; ``impl="compiled"`` runs it as a Numba loop
-(:mod:`stereo_edu.ref._compiled.sgm`); the tests hold the three equal, and
-``bench/classical.py`` times them.
+for a disparity change of one pixel and ``P2`` for any larger jump, either one
+number or a penalty map of one per pixel; the paths are summed.  The fast
+implementation steps through each path one whole line at a time, in a layout
+where that line is a block of contiguous rows, and writes into preallocated
+buffers; ``impl="plain"`` is the same recursion written for reading;
+``impl="compiled"`` runs it as a Numba loop (:mod:`stereo_edu.ref._compiled.sgm`);
+the tests hold the three equal, and ``bench/classical.py`` times them.
 """
 
 from __future__ import annotations
@@ -239,7 +239,7 @@ def sgm(cost: np.ndarray, left: np.ndarray | None = None, right: np.ndarray | No
     sums the paths (his Eq. 14); dividing the sum by the number of paths instead keeps
     the scale of the cost, so that a constant cost ``c`` stays ``c`` (each ``L_r`` is
     then ``c``) and P1, P2 mean the same for 4 and 8 paths.  Subtracting the minimum
-    bounds ``L_r`` by ``max C + P2`` without moving its argmin.
+    bounds ``L_r`` by ``max C + max P2`` without moving its argmin.
 
     The penalties of the step into pixel ``p`` (from ``p - r``) are those of ``p``:
     ``P1(p)`` is ``p1`` or ``p1[p]``, ``P2base(p)`` is ``p2`` or ``p2[p]``, and::
@@ -248,7 +248,8 @@ def sgm(cost: np.ndarray, left: np.ndarray | None = None, right: np.ndarray | No
         P2(p, r) = max(P1(p), P2base(p))                                without
 
     with ``I`` the mean of the colour channels of ``left`` in grey levels 0..255
-    (Hirschmüller's ``P2'/|I_p - I_q|``, bounded by P2 where the image is flat).  With
+    (Hirschmüller's ``P2'/|I_p - I_q|``, bounded by P2 where the image is flat; the
+    difference counts as 1 where ``p - r`` lies outside, where no step uses P2).  With
     two numbers ``p2 >= p1`` makes the second rule ``P2 = p2``.  The speed of each
     version against OpenCV's box filter: ``python bench/classical.py``.
 
