@@ -24,7 +24,8 @@ from .paths import DATA, missing_file
 __all__ = ["AD_CENSUS_CHECKPOINT", "CENSUS_CHECKPOINT", "CENSUS_PAPER_CHECKPOINT",
            "DEFAULT_CHECKPOINT", "FINETUNED_CHECKPOINT", "LONG_CHECKPOINT", "LONG_FINETUNED_CHECKPOINT",
            "MAX_CHECKPOINT", "NONE_CHECKPOINT", "SGM_CHECKPOINT", "SYNTHETIC_CHECKPOINT", "WISE_CHECKPOINT",
-           "ad_census_two_stream", "census_two_stream", "sgm_two_stream", "sgm_windows_select", "two_stream"]
+           "ad_census_two_stream", "census_two_stream", "penalty_maps", "sgm_two_stream",
+           "sgm_windows_select", "two_stream", "PENALTIES_CHECKPOINT"]
 
 #: The default of ``"two-stream"`` (``data/checkpoints/`` of the repository): the weights of the
 #: long run's network :data:`LONG_CHECKPOINT` and of its fine-tuned copy
@@ -77,6 +78,10 @@ MAX_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("two_stream_max.pt")
 
 #: The synthetic recipe trained with ``aggregation="none"``: the baseline the streams must beat.
 NONE_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("none.pt")
+#: The penalty network of ``sgm-learned`` (:func:`stereo_edu.pipeline.sgm_learned`;
+#: :mod:`stereo_edu.nn.network.penalties`): SGM's P1 and P2 per pixel, learned on the tuning part of
+#: ``../shared/real-train`` by ``python bench/learn_penalties.py``.
+PENALTIES_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("sgm_penalties.pt")
 
 
 @functools.lru_cache(maxsize=8)
@@ -353,3 +358,49 @@ def sgm_two_stream(left, right, max_disp: int, *, checkpoint=None) -> np.ndarray
     proposal's confidence.
     """
     return sgm_windows_select(left, right, max_disp, checkpoint=checkpoint)
+
+
+@functools.cache
+def _penalty_net(path: str, mtime: float):
+    from .nn.network.penalties import load
+
+    return load(path)[0]
+
+
+def penalty_maps(left, *, checkpoint=None) -> tuple[np.ndarray, np.ndarray]:
+    """SGM's P1 and P2 at each pixel of ``left``, as the penalty network of ``checkpoint`` sets them.
+
+    Parameters
+    ----------
+    left : (H, W, 3) ndarray
+        The reference view, uint8 or float in [0, 1].
+    checkpoint : str or Path, optional
+        A :func:`stereo_edu.nn.network.penalties.save` file; by default :data:`PENALTIES_CHECKPOINT`.
+
+    Returns
+    -------
+    p1, p2 : (H, W) float64 ndarray
+        :data:`stereo_edu.pipeline.BEST_CLASSICAL`'s P1 and P2 times the network's factors; SGM
+        applies its adaptive rule to P2 as before.
+    """
+    import torch
+
+    from .checks import as_image
+    from .nn.network.model import kernel_threads
+    from .ref.classical.fused import PIPELINE_SGM
+
+    if checkpoint is not None and not isinstance(checkpoint, str | os.PathLike):
+        raise ValueError(f"checkpoint must be the path of a file, got {checkpoint!r}")
+    path = Path(checkpoint) if checkpoint is not None else PENALTIES_CHECKPOINT
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint {missing_file(path)}" if path.is_relative_to(DATA)
+                                else f"{path}: no such checkpoint")
+    net = _penalty_net(str(path), path.stat().st_mtime)
+    shape = np.shape(left)
+    if len(shape) != 3 or shape[2] != 3:
+        raise ValueError(f"the penalty network needs an RGB left image (H, W, 3), got shape {shape}")
+    image = torch.from_numpy(np.ascontiguousarray(as_image(left, "left").transpose(2, 0, 1)))[None]
+    with kernel_threads(), torch.no_grad():
+        factors = net(image)[0].double().numpy()
+    return PIPELINE_SGM["p1"] * factors[0], PIPELINE_SGM["p2"] * factors[1]
+

@@ -25,7 +25,7 @@ from .ref.classical import patchmatch as ref_patchmatch
 from .ref.impl import available as numba_available
 
 __all__ = ["cost_volume", "aggregate", "match", "select", "refine", "learned_pipeline", "BEST_CLASSICAL",
-           "BEST_LEARNED", "SGM_LEARNED"]
+           "BEST_LEARNED", "SGM_LEARNED", "sgm_learned"]
 
 for _name, _fn in ref_cost.COSTS.items():
     registry.register_cost(_name)(_fn)
@@ -142,6 +142,55 @@ def best_learned(left, right, max_disp: int, *, checkpoint=None, device: str = "
     return match(left, right, max_disp, method=BEST_LEARNED["method"], checkpoint=checkpoint, device=device,
                  **BEST_LEARNED["params"])
 
+
+#: Memory: the fused pass of ``best-classical`` (its row in :data:`stereo_edu.pipeline`) and the
+#: penalty network's activations at a quarter of the resolution, with the two maps in float64.
+@registry.register_matcher("sgm-learned", peak=(1.0, 40), cost="ad-census", lr_checked=True,
+                           chapters=("05b_beyond_the_paper",))
+def sgm_learned(left, right, max_disp: int, *, checkpoint=None) -> np.ndarray:
+    """``best-classical`` with SGM's penalties set at each pixel by a network: learned aggregation.
+
+    The pipeline of :data:`stereo_edu.pipeline.BEST_CLASSICAL`, every step and setting kept (the
+    AD-Census cost, SGM's eight paths with adaptive P2 in the fused pass, the subpixel fit, the
+    left-right check, speckle removal and filling), but for P1 and P2, which the penalty network
+    of ``checkpoint`` scales pixel by pixel from the left image
+    (:func:`stereo_edu.learned.penalty_maps`).  An untrained network (factors of 1) gives
+    ``best-classical`` to the bit.
+
+    Parameters
+    ----------
+    left, right : (H, W, 3) ndarray
+        An 8-bit rectified pair (uint8, or float with values ``k / 255``).
+    max_disp : int
+        Disparities ``0 .. max_disp - 1``.
+    checkpoint : str or Path, optional
+        A penalty network (:func:`stereo_edu.nn.network.penalties.save`); by default
+        :data:`stereo_edu.learned.PENALTIES_CHECKPOINT`.
+
+    Returns
+    -------
+    disp : (H, W) float32 ndarray
+        Dense.
+
+    Notes
+    -----
+    Yu et al.'s guidance stream turns the image into the weights of a learned filter (Algorithm 1).
+    Here the guidance steers SGM: how much a path pays for a step of one disparity (P1) and for
+    a jump (P2), which is what SGM's aggregation weighs.  The network is trained through SGM
+    (:mod:`stereo_edu.ref.classical.sgm_vjp`) by ``python bench/learn_penalties.py``.
+    """
+    from .learned import penalty_maps
+
+    checked = check_pair(left, right)[0]
+    max_disp = check_max_disp("max_disp", max_disp, checked.shape[1])
+    p1, p2 = penalty_maps(left, checkpoint=checkpoint)
+    params = dict(BEST_CLASSICAL["params"])
+    refinements = {k: params.pop(k) for k in ("speckles", "fill", "median_radius")}
+    subpixel = params.pop("subpixel")
+    params.update(p1=p1, p2=p2)
+    disp = fused.ad_census_sgm_select(left, right, max_disp, subpixel=subpixel,
+                                      **BEST_CLASSICAL["cost_params"], **params)
+    return refine(disp, checked, **refinements)
 
 
 #: The learned windows on SGM's volume inside the best pipeline: ``sgm+two-stream`` read by

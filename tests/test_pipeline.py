@@ -254,3 +254,68 @@ def test_mei_refuses_what_it_cannot_do(rng, kw, match):
     left = rng.integers(0, 256, (12, 30, 3), dtype=np.uint8)
     with pytest.raises(ValueError, match=match):
         se.match(left, left, 4, **{"method": "box", **kw})
+
+
+def _penalty_file(tmp_path, seed=None):
+    """A penalty network saved to a file: untrained (factors of 1), or with seeded random weights."""
+    import torch
+
+    from stereo_edu.nn.network.penalties import PenaltyNet, save
+
+    net = PenaltyNet(4)
+    if seed is not None:
+        torch.manual_seed(seed)
+        for p in net.parameters():
+            torch.nn.init.normal_(p, 0, 0.5)
+    return save(tmp_path / f"penalties_{seed}.pt", net, recipe={}), net
+
+
+def test_sgm_learned_with_an_untrained_network_is_best_classical_to_the_bit(tmp_path):
+    pytest.importorskip("numba")
+    path, _ = _penalty_file(tmp_path)
+    s = se.load_sample("motorcycle")
+    left, right = s.left[:120, :200], s.right[:120, :200]
+    np.testing.assert_array_equal(se.match(left, right, 32, method="sgm-learned", checkpoint=path),
+                                  se.match(left, right, 32, method="best-classical"))
+
+
+def test_sgm_learned_runs_the_penalties_of_the_numpy_twin_in_the_best_pipeline(tmp_path):
+    pytest.importorskip("numba")
+    from stereo_edu.checks import check_pair
+    from stereo_edu.pipeline import BEST_CLASSICAL, refine
+    from stereo_edu.ref.classical.fused import PIPELINE_SGM, ad_census_sgm_select
+    from stereo_edu.ref.network.penalties import penalties
+
+    path, net = _penalty_file(tmp_path, seed=1)
+    s = se.load_sample("motorcycle")
+    left, right = s.left[100:220, 300:500], s.right[100:220, 300:500]
+    factors = penalties({k: v.numpy() for k, v in net.state_dict().items()}, left)
+    assert factors.std() > 0.05                                     # the maps differ from pixel to pixel
+    refinements = ("speckles", "fill", "median_radius")
+    params = {k: v for k, v in BEST_CLASSICAL["params"].items() if k not in refinements}
+    params.update(p1=PIPELINE_SGM["p1"] * factors[0], p2=PIPELINE_SGM["p2"] * factors[1])
+    disp = ad_census_sgm_select(left, right, 32, **BEST_CLASSICAL["cost_params"], **params)
+    want = refine(disp, check_pair(left, right)[0], speckles=100, fill=True, median_radius=9)
+    got = se.match(left, right, 32, method="sgm-learned", checkpoint=path)
+    assert np.isfinite(got).all()
+    # float32 factors in torch against float64 ones here: a tie may fall the other way at a few pixels
+    assert (np.abs(got - want) > 1e-3).mean() < 0.002
+    assert (np.abs(got - se.match(left, right, 32, method="best-classical")) > 1).mean() > 0.01
+
+
+def test_sgm_learned_refuses_what_it_cannot_run(tmp_path):
+    path, _ = _penalty_file(tmp_path)
+    rng = np.random.default_rng(0)
+    grey = rng.integers(0, 256, (12, 20), dtype=np.uint8)
+    with pytest.raises(ValueError, match=r"needs an RGB left image \(H, W, 3\), got shape \(12, 20\)"):
+        se.match(grey, grey, 8, method="sgm-learned", checkpoint=path)
+    left = rng.integers(0, 256, (12, 20, 3), dtype=np.uint8)
+    with pytest.raises(FileNotFoundError, match="nothing.pt: no such checkpoint"):
+        se.match(left, left, 8, method="sgm-learned", checkpoint=tmp_path / "nothing.pt")
+    (tmp_path / "other.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="other.pt is not a readable checkpoint"):
+        se.match(left, left, 8, method="sgm-learned", checkpoint=tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="'sgm-learned' runs its own left-right check"):
+        se.match(left, left, 8, method="sgm-learned", checkpoint=path, lr_check=True)
+    with pytest.raises(ValueError, match="checkpoint must be the path of a file, got 3"):
+        se.match(left, left, 8, method="sgm-learned", checkpoint=3)
