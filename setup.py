@@ -11,7 +11,8 @@ from setuptools import setup
 from setuptools.command.build_py import build_py
 
 WHEEL_FILES = ("checkpoints/two_stream_long_wise.pt", "checkpoints/census_windows.pt",
-               "checkpoints/ad_census_windows.pt", "checkpoints/sgm_windows.pt", "samples/**/*")
+               "checkpoints/ad_census_windows.pt", "checkpoints/sgm_windows.pt",
+               "checkpoints/sgm_penalties.pt", "samples/**/*")
 
 
 class BuildWithData(build_py):

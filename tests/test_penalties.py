@@ -90,3 +90,119 @@ def test_the_twin_refuses_images_that_are_not_rgb(image, match):
 def test_the_network_refuses_images_that_are_not_rgb_tensors():
     with pytest.raises(ValueError, match=r"image must have shape \(B, 3, H, W\) \(RGB\)"):
         PenaltyNet()(torch.zeros(1, 1, 4, 4))
+
+
+# ---- the shipped network of sgm-learned (data/checkpoints/sgm_penalties.pt) and its files ----
+
+def _shipped():
+    from stereo_edu.learned import PENALTIES_CHECKPOINT
+
+    if not PENALTIES_CHECKPOINT.is_file():
+        pytest.skip("no shipped penalty network in this checkout")
+    return PENALTIES_CHECKPOINT
+
+
+def test_the_shipped_network_loads_with_weights_only_and_holds_the_run_that_made_it(monkeypatch):
+    import csv
+    import io
+    import sys
+
+    from tests.helpers import ROOT
+
+    path = _shipped()
+    calls, real = [], torch.load
+    monkeypatch.setattr(torch, "load", lambda *a, **kw: calls.append(kw) or real(*a, **kw))
+    net, info = load(path)
+    assert calls and all(kw.get("weights_only") is True for kw in calls) and not net.training
+    sys.path.insert(0, str(ROOT / "bench"))
+    from learn_penalties import RECIPE
+
+    recipe = info["recipe"]
+    assert {k: recipe[k] for k in RECIPE} == RECIPE
+    assert info["history"] == path.with_name("sgm_penalties_history.csv").read_text()
+    rows = list(csv.DictReader(io.StringIO(info["history"])))
+    assert int(rows[-1]["step"]) == recipe["steps"]                       # the run's last step, no choice
+    assert float(rows[-1]["seconds"]) < 60 * 60                            # within an hour of steps
+
+
+def test_the_bench_rows_of_sgm_learned_hold():
+    import json
+
+    from stereo_edu.data.samples import iter_dataset
+    from tests.helpers import ROOT
+
+    _shipped()
+    rows = json.loads((ROOT / "data" / "checkpoints" / "best_pipelines.json").read_text())
+    pair = next(s for s in iter_dataset(ROOT / "data" / "samples") if s.name == "middlebury2001/tsukuba")
+    row = next(r for r in rows if r["pair"] == pair.name and r["method"] == "sgm-learned")
+    import stereo_edu as se
+
+    disp = se.match(pair.left, pair.right, pair.max_disp, method="sgm-learned")
+    assert round(se.evaluate(disp, pair.disp_gt, valid=pair.valid)["bad2"], 2) == row["value"]
+
+
+def test_the_pool_search_scores_the_shipped_network_by_its_recipe():
+    import json
+
+    from tests.helpers import ROOT
+
+    path = _shipped()
+    report = json.loads((ROOT / "data" / "checkpoints" / "sgm_penalties.json").read_text())
+    assert report["command"] == "python bench/tune_learned.py --penalties data/checkpoints/sgm_penalties.pt"
+    assert report["recipe"] == json.loads(json.dumps(load(path)[1]["recipe"]))
+    for part in ("tune", "held"):
+        for method in ("learned", "best-classical", "sgbm-fill"):
+            for dataset, scores in report[part][method]["scores"].items():
+                metric = next(k for k in scores if k not in ("seconds", "per_pair"))
+                assert scores[metric] == pytest.approx(np.mean(scores["per_pair"]))
+                base = report[part]["sgbm-fill"]["scores"][dataset][metric]
+                assert report[part][method]["ratio"][dataset] == pytest.approx(scores[metric] / base)
+
+
+def test_a_held_back_score_of_the_pool_search_is_recomputed_where_the_pool_is_present():
+    import json
+
+    import stereo_edu as se
+    from stereo_edu.data.samples import dataset_pairs
+    from tests.helpers import ROOT
+
+    _shipped()
+    pool = ROOT.parent / "shared" / "real-train" / "eth3d"
+    if not pool.is_dir():
+        pytest.skip("no training pool beside the project")
+    report = json.loads((ROOT / "data" / "checkpoints" / "sgm_penalties.json").read_text())
+    names = report["split"]["eth3d"]["held"]
+    name = names[-1]
+    from pathlib import Path
+
+    load_pair = {Path(n).name: load for n, load in dataset_pairs(pool)}[name]
+    s = load_pair()
+    disp = se.match(s.left, s.right, 64, method="sgm-learned")
+    want = report["held"]["learned"]["scores"]["eth3d"]["per_pair"][names.index(name)]
+    assert se.evaluate(disp, s.disp_gt, valid=s.valid)["bad1"] == pytest.approx(want, abs=1e-9)
+
+
+def test_the_model_card_holds_the_scores_of_its_json():
+    import json
+
+    from tests.helpers import ROOT
+
+    scores = json.loads((ROOT / "data" / "checkpoints" / "sgm_penalties.json").read_text())
+    card = (ROOT / "data" / "checkpoints" / "README.md").read_text()
+    start = card.index("## `sgm_penalties.pt`")
+    section = card[start:card.index("\n## ", start)]
+    names = {"`sgm-learned`": "learned", "`best-classical`": "best-classical"}
+    parts = {"tuning": "tune", "held back": "held"}
+    seen = 0
+    for line in section.splitlines():
+        cells = [c.strip().replace("*", "") for c in line.strip("|").split("|")]
+        if len(cells) != 5 or cells[0] not in parts or cells[1] not in names:
+            continue
+        entry = scores[parts[cells[0]]][names[cells[1]]]
+        columns = [("eth3d", "bad1"), ("middlebury", "bad2"), ("kitti", "d1")]
+        for cell, (dataset, metric) in zip(cells[2:], columns, strict=True):
+            value, ratio = cell.replace("(", "").replace(")", "").split()
+            assert float(value) == round(entry["scores"][dataset][metric], 2)
+            assert float(ratio) == round(entry["ratio"][dataset], 3)
+        seen += 1
+    assert seen == 4

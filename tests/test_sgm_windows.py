@@ -304,7 +304,8 @@ def test_the_model_card_holds_the_scores_of_its_json():
 
     scores = json.loads((ROOT / "data" / "checkpoints" / "sgm_windows.json").read_text())
     card = (ROOT / "data" / "checkpoints" / "README.md").read_text()
-    section = card[card.index("## `sgm_windows.pt`"):card.index("## `census_two_stream.pt`")]
+    start = card.index("## `sgm_windows.pt`")
+    section = card[start:card.index("\n## ", start)]
     seen = 0
     for row in _table_rows(section, "tuning") + _table_rows(section, "held back"):
         if (row[0], row[1]) not in CARD_ROWS:
