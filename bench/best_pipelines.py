@@ -1,13 +1,15 @@
 """The learned pipelines beside the best classical one and OpenCV's SGBM + fill, on the bundled pairs.
 
-    python bench/best_pipelines.py [--samples DIR] [--repeat 3] [--json OUT]
+    python bench/best_pipelines.py [--samples DIR] [--repeat 5] [--json OUT]
 
 For the Motorcycle sample and every pair of ``--samples`` (by default the four real pairs bundled in
 ``data/samples/``, which no method was trained or tuned on), each method is run once cold (its first
 call in this process: loading the network, and Numba's kernels from their cache on disk, or
-compiling them where the cache is empty) and then ``--repeat`` times warm, in one process, one
-method after the other on the same pair, so that the seconds compare.  Middlebury by bad-2, KITTI
-by D1, every pixel with ground truth counted (a missing estimate is an error).
+compiling them where the cache is empty), then ``--repeat`` rounds warm, each round every method
+once, one after the other on the same pair, so that the seconds compare.  Each row keeps its rounds'
+seconds and the median over the rounds of its time divided by ``best-classical``'s in the same
+round.  Middlebury by bad-2, KITTI by D1, every pixel with ground truth counted (a missing estimate
+is an error).
 """
 
 from __future__ import annotations
@@ -24,10 +26,11 @@ from stereo_edu.data.samples import iter_dataset
 from stereo_edu.pipeline import learned_pipeline
 
 ROOT = Path(__file__).resolve().parents[1]
-#: label -> the call on one pair (the learned windows on SGM's volume in the best pipeline beside the
-#: shipped ``best-learned``).
+#: label -> the call on one pair: the learned windows in the pipeline in place of SGM (the shipped
+#: ``best-learned``) and on SGM's volume, and ``best-classical`` with learned penalties (``sgm-learned``).
 METHODS = {
     "best-learned": lambda s: se.match(s.left, s.right, s.max_disp, method="best-learned"),
+    "sgm-learned": lambda s: se.match(s.left, s.right, s.max_disp, method="sgm-learned"),
     "sgm+two-stream pipeline": lambda s: learned_pipeline(s.left, s.right, s.max_disp),
     "best-classical": lambda s: se.match(s.left, s.right, s.max_disp, method="best-classical"),
     "opencv-sgbm + fill": lambda s: se.match(s.left, s.right, s.max_disp, method="opencv-sgbm", fill=True),
@@ -41,34 +44,38 @@ def _metric(name: str) -> str:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--samples", default=str(ROOT / "data" / "samples"))
-    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--json", type=Path, help="write the rows here (refused if it exists)")
     args = p.parse_args()
     if args.json and args.json.exists():
         raise SystemExit(f"{args.json} exists: give another --json path or remove it")
     pairs = [se.load_sample("motorcycle"), *iter_dataset(args.samples)]
-    rows, cold = [], set()
+    rows, cold = [], {}
     for s in pairs:
-        for label, run in METHODS.items():
-            seconds = []
-            for _ in range(args.repeat + (label not in cold)):
+        disps, rounds = {}, {label: [] for label in METHODS}
+        if s is pairs[0]:                                           # each method's first call of the process
+            for label, run in METHODS.items():
                 t = time.perf_counter()
-                disp = run(s)
-                seconds.append(time.perf_counter() - t)
-            first = seconds.pop(0) if label not in cold else None
-            cold.add(label)
-            m = se.evaluate(disp, s.disp_gt, valid=s.valid)
-            key = _metric(s.name)
+                run(s)
+                cold[label] = time.perf_counter() - t
+        for _ in range(args.repeat):
+            for label, run in METHODS.items():
+                t = time.perf_counter()
+                disps[label] = run(s)
+                rounds[label].append(time.perf_counter() - t)
+        key = _metric(s.name)
+        for label in METHODS:
+            m = se.evaluate(disps[label], s.disp_gt, valid=s.valid)
+            ratio = np.median(np.array(rounds[label]) / np.array(rounds["best-classical"]))
             rows.append({"pair": s.name, "method": label, "metric": key, "value": round(m[key], 2),
-                         "warm_seconds": round(float(np.median(seconds)), 3),
-                         "cold_seconds": None if first is None else round(first, 3)})
+                         "warm_seconds": round(float(np.median(rounds[label])), 3),
+                         "over_best_classical": round(float(ratio), 2),
+                         "rounds": [round(x, 4) for x in rounds[label]],
+                         "cold_seconds": round(cold[label], 3) if s is pairs[0] else None})
             r = rows[-1]
-            print(f"{s.name:28s} {label:20s} {key} {r['value']:6.2f}  warm {r['warm_seconds']:6.3f} s"
-                  + (f"  cold {r['cold_seconds']:.3f} s" if first is not None else ""), flush=True)
-        warm = {r["method"]: r["warm_seconds"] for r in rows if r["pair"] == s.name}
-        print(f"{'':28s} over best-classical, warm: " + ", ".join(
-            f"{m} {warm[m] / warm['best-classical']:.1f}x" for m in warm if m != "best-classical"),
-              flush=True)
+            print(f"{s.name:24s} {label:24s} {key} {r['value']:6.2f}  warm {r['warm_seconds']:7.3f} s "
+                  f"({r['over_best_classical']:.2f}x best-classical)"
+                  + ("" if r["cold_seconds"] is None else f"  cold {r['cold_seconds']:.3f} s"), flush=True)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(rows, indent=1) + "\n")
