@@ -360,8 +360,9 @@ def sgm_two_stream(left, right, max_disp: int, *, checkpoint=None) -> np.ndarray
     return sgm_windows_select(left, right, max_disp, checkpoint=checkpoint)
 
 
-@functools.cache
+@functools.lru_cache(maxsize=8)
 def _penalty_net(path: str, mtime: float):
+    """The penalty network of a file version, in eval mode (cached, as :func:`_load` caches networks)."""
     from .nn.network.penalties import load
 
     return load(path)[0]
