@@ -1,6 +1,7 @@
 """Compiled loops (Numba) behind the ``impl="compiled"`` paths of :mod:`stereo_edu.ref`.
 
-:mod:`.sgm` runs SGM's path recursion and :mod:`.scanline` Mei et al.'s scanline optimisation;
+:mod:`.sgm` runs SGM's path recursion, :mod:`.sgm_vjp` the same recursion with each step's branch
+recorded and the gradient sent back along it, and :mod:`.scanline` Mei et al.'s scanline optimisation;
 :mod:`.cost` fills the census, AD and AD-Census volumes;
 :mod:`.disparity` holds winner-take-all for either view and the map refinements (speckles, hole
 filling, weighted median); :mod:`.cross` and :mod:`.guided` run cross-based aggregation and the
