@@ -98,8 +98,8 @@ def _load(path: str, mtime: float, max_disp: int | None):
     return _load(path, mtime, None).with_max_disp(max_disp).eval()
 
 
-def _model(method: str, checkpoint, default: Path, cost: str | None, max_disp: int, device: str):
-    """The network of ``checkpoint`` (``default`` if None), whose cost must be ``cost``, at ``max_disp``."""
+def _checkpoint_path(method: str, checkpoint, default: Path) -> Path:
+    """The file of ``checkpoint`` (``default`` if None), refused by name when it is not there."""
     if checkpoint is not None and not isinstance(checkpoint, str | os.PathLike):
         raise ValueError(f"checkpoint must be the path of a file, got {checkpoint!r}")
     path = Path(checkpoint) if checkpoint is not None else default
@@ -110,6 +110,12 @@ def _model(method: str, checkpoint, default: Path, cost: str | None, max_disp: i
         if path.is_relative_to(DATA):                  # one of the project's own, absent from this copy
             raise FileNotFoundError(f"checkpoint {missing_file(path)}")
         raise FileNotFoundError(f"{path}: no such checkpoint")
+    return path
+
+
+def _model(method: str, checkpoint, default: Path, cost: str | None, max_disp: int, device: str):
+    """The network of ``checkpoint`` (``default`` if None), whose cost must be ``cost``, at ``max_disp``."""
+    path = _checkpoint_path(method, checkpoint, default)
     mtime = path.stat().st_mtime
     stored = _load(str(path), mtime, None).config.cost
     if cost is not None and stored != cost:
@@ -390,12 +396,7 @@ def penalty_maps(left, *, checkpoint=None) -> tuple[np.ndarray, np.ndarray]:
     from .nn.network.model import kernel_threads
     from .ref.classical.fused import PIPELINE_SGM
 
-    if checkpoint is not None and not isinstance(checkpoint, str | os.PathLike):
-        raise ValueError(f"checkpoint must be the path of a file, got {checkpoint!r}")
-    path = Path(checkpoint) if checkpoint is not None else PENALTIES_CHECKPOINT
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint {missing_file(path)}" if path.is_relative_to(DATA)
-                                else f"{path}: no such checkpoint")
+    path = _checkpoint_path("sgm-learned", checkpoint, PENALTIES_CHECKPOINT)
     net = _penalty_net(str(path), path.stat().st_mtime)
     shape = np.shape(left)
     if len(shape) != 3 or shape[2] != 3:

@@ -154,13 +154,13 @@ def sgm_learned(left, right, max_disp: int, *, checkpoint=None) -> np.ndarray:
     AD-Census cost, SGM's eight paths with adaptive P2 in the fused pass, the subpixel fit, the
     left-right check, speckle removal and filling), but for P1 and P2, which the penalty network
     of ``checkpoint`` scales pixel by pixel from the left image
-    (:func:`stereo_edu.learned.penalty_maps`).  An untrained network (factors of 1) gives
-    ``best-classical`` to the bit.
+    (:func:`stereo_edu.learned.penalty_maps`): :func:`match` runs the preset with the two maps in
+    place of its numbers.  An untrained network (factors of 1) gives ``best-classical`` to the bit.
 
     Parameters
     ----------
     left, right : (H, W, 3) ndarray
-        An 8-bit rectified pair (uint8, or float with values ``k / 255``).
+        Rectified pair, uint8 or float in [0, 1]; the left image is the reference.
     max_disp : int
         Disparities ``0 .. max_disp - 1``.
     checkpoint : str or Path, optional
@@ -182,16 +182,11 @@ def sgm_learned(left, right, max_disp: int, *, checkpoint=None) -> np.ndarray:
     from .learned import penalty_maps
 
     checked = check_pair(left, right)[0]
-    max_disp = check_max_disp("max_disp", max_disp, checked.shape[1])
+    check_max_disp("max_disp", max_disp, checked.shape[1])          # before the network runs
     p1, p2 = penalty_maps(left, checkpoint=checkpoint)
-    params = dict(BEST_CLASSICAL["params"])
-    refinements = {k: params.pop(k) for k in ("speckles", "fill", "median_radius")}
-    subpixel = params.pop("subpixel")
-    params.update(p1=p1, p2=p2)
-    disp = fused.ad_census_sgm_select(left, right, max_disp, subpixel=subpixel,
-                                      **BEST_CLASSICAL["cost_params"], **params)
-    return refine(disp, checked, **refinements)
-
+    preset = BEST_CLASSICAL
+    return match(left, right, max_disp, cost=preset["cost"], method=preset["method"],
+                 cost_params=preset["cost_params"], **{**preset["params"], "p1": p1, "p2": p2})
 
 #: The learned windows on SGM's volume inside the best pipeline: ``sgm+two-stream`` read by
 #: winner-take-all with ``best-classical``'s subpixel fit and left-right check (on the same fused
