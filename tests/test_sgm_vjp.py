@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from stereo_edu.nn.classical.sgm import penalty_maps
+from stereo_edu.nn.classical.sgm import p2_maps
 from stereo_edu.nn.classical.sgm import sgm as torch_sgm
 from stereo_edu.ref.classical import sgm_vjp
 from stereo_edu.ref.classical.sgm import DIRECTIONS_8
@@ -93,11 +93,11 @@ def test_gradients_reach_p1_where_paths_change_disparity_by_one():
     assert p1.grad[0, 0, 3] == 1.0 and p1.grad.sum() == 1.0     # the one step that paid P1
 
 
-def test_penalty_maps_take_the_larger_of_p1_and_the_adaptive_p2():
+def test_p2_maps_take_the_larger_of_p1_and_the_adaptive_p2():
     grey = torch.tensor([[[0.0, 100.0, 100.0]]], dtype=torch.float64)
     p1 = torch.full((1, 1, 3), 0.5, dtype=torch.float64)
     p2 = torch.full((1, 1, 3), 8.0, dtype=torch.float64)
-    (right,) = penalty_maps(p1, p2, grey, [(0, 1)])
+    (right,) = p2_maps(p1, p2, grey, [(0, 1)])
     torch.testing.assert_close(right[0, 0], torch.tensor([8.0, 0.5, 8.0], dtype=torch.float64))
 
 

@@ -21,7 +21,7 @@ from ...ref.classical.sgm import DEFAULT_P1, DEFAULT_P2, check_paths
 from ...ref.impl import resolve
 from ..checks import check_cost
 
-__all__ = ["sgm", "penalty_maps", "grey_levels"]
+__all__ = ["sgm", "p2_maps", "grey_levels"]
 
 
 def grey_levels(image: torch.Tensor) -> torch.Tensor:
@@ -47,7 +47,7 @@ def _as_map(value, name: str, cost: torch.Tensor) -> torch.Tensor:
     return cost.new_full((B, H, W), value)
 
 
-def penalty_maps(p1: torch.Tensor, p2: torch.Tensor, grey, dirs) -> list[torch.Tensor]:
+def p2_maps(p1: torch.Tensor, p2: torch.Tensor, grey, dirs) -> list[torch.Tensor]:
     """Per direction ``r`` of ``dirs``, the (B, H, W) P2 that the steps pay:
 
     ``P2(p, r) = max(P1(p), P2(p) / max(1, |I(p) - I(p - r)|))``.
@@ -200,7 +200,7 @@ def sgm(cost: torch.Tensor, left: torch.Tensor | None = None, *, p1=DEFAULT_P1, 
             raise ValueError(f"adaptive_p2=True needs left, a tensor (B, C, H, W) = ({cost.shape[0]}, C, "
                              f"{cost.shape[2]}, {cost.shape[3]}) with C = 1 or 3, got {got}")
         grey = grey_levels(left.to(cost.dtype))
-    jumps = penalty_maps(p1, p2, grey, dirs)
+    jumps = p2_maps(p1, p2, grey, dirs)
     if resolve(impl, SGM_IMPLS, fallback="eager") == "compiled":
         return _Compiled.apply(cost, p1, torch.stack(jumps, dim=1), dirs)
     total = sum(_path(cost, r, p1, jump) for r, jump in zip(dirs, jumps, strict=True))

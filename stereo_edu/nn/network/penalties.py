@@ -8,7 +8,7 @@ weights for a learned filter.  Here the same idea steers the best classical aggr
 
 each factor within [e^-2, e^2], and 1 where the network's last layer is zero (as it starts): the
 untrained network *is* the hand-tuned pipeline.  SGM then runs as before, adaptive P2 included
-(:func:`stereo_edu.nn.classical.sgm.penalty_maps`), and the training sends the loss through SGM
+(:func:`stereo_edu.nn.classical.sgm.p2_maps`), and the training sends the loss through SGM
 into the two maps (:mod:`stereo_edu.ref.classical.sgm_vjp`).
 
 The network works at a quarter of the resolution: a 2x2 mean of the image, four 3x3 convolutions

@@ -44,7 +44,7 @@ def forward(cost: np.ndarray, p1: np.ndarray, p2: np.ndarray, paths=8) -> tuple[
         P1 at each pixel, non-negative.
     p2 : (n, H, W) float ndarray
         The P2 of each of the ``n`` directions of ``paths`` at each pixel, non-negative (the
-        caller applies any adaptive rule, e.g. :func:`stereo_edu.nn.classical.sgm.penalty_maps`).
+        caller applies any adaptive rule, e.g. :func:`stereo_edu.nn.classical.sgm.p2_maps`).
     paths : {8, 4} or sequence of (dy, dx)
         As in :func:`stereo_edu.ref.classical.sgm.sgm`.
 
