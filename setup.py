@@ -12,7 +12,7 @@ from setuptools.command.build_py import build_py
 
 WHEEL_FILES = ("checkpoints/two_stream_long_wise.pt", "checkpoints/census_windows.pt",
                "checkpoints/ad_census_windows.pt", "checkpoints/sgm_windows.pt",
-               "checkpoints/sgm_penalties.pt", "samples/**/*")
+               "checkpoints/sgm_penalties.pt", "checkpoints/band.pt", "samples/**/*")
 
 
 class BuildWithData(build_py):

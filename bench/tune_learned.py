@@ -1,7 +1,7 @@
 """Train the learned windows on SGM's volume on the pool's tuning part, and score them on its held-back part.
 
     python bench/tune_learned.py [--pool ../shared/real-train] [--seed 0] [--out runs/sgm_windows]
-                                 [--checkpoint FILE | --penalties FILE] [--json OUT]
+                                 [--checkpoint FILE | --penalties FILE | --band FILE] [--json OUT]
 
 The split is ``bench/tune_classical.py``'s (the same seed, by scene, a third held back), so the
 learned pipeline is chosen and trained on the pairs that chose ``best-classical`` and judged on the
@@ -18,7 +18,9 @@ three folders, each an equal share of the real crops: ETH3D, Middlebury 2014, KI
 
 ``--penalties FILE`` scores ``sgm-learned`` instead (``best-classical`` with SGM's penalties set per
 pixel by the network in FILE, :func:`stereo_edu.pipeline.sgm_learned`), which
-``bench/learn_penalties.py`` trains on the same tuning part.
+``bench/learn_penalties.py`` trains on the same tuning part.  ``--band FILE`` scores ``best-learned``
+(``best-classical``, then the band network in FILE, :func:`stereo_edu.pipeline.best_learned`), which
+``bench/learn_band.py`` trains on the same tuning part.
 
 ``--json`` writes the split, the recipe and every score (refused if the file exists).
 """
@@ -75,14 +77,15 @@ def tuning_view(pool_dir: Path, split: dict, dest: Path) -> list[str]:
     return folders
 
 
-def score(pool: dict, part: str, checkpoint: Path, penalties: bool = False) -> dict:
+def score(pool: dict, part: str, checkpoint: Path, learned_method: str | None = None) -> dict:
     """Per dataset and method: the mean metric, the summed seconds and the per-pair values.
 
-    "learned" is the windows' pipeline of ``checkpoint``, or with ``penalties`` ``sgm-learned`` of it.
+    "learned" is the windows' pipeline of ``checkpoint``, or ``learned_method`` (``"sgm-learned"``,
+    ``"best-learned"``) with it.
     """
-    if penalties:
+    if learned_method:
         def learned(s, md):
-            return se.match(s.left, s.right, md, method="sgm-learned", checkpoint=checkpoint)
+            return se.match(s.left, s.right, md, method=learned_method, checkpoint=checkpoint)
     else:
         def learned(s, md):
             return learned_pipeline(s.left, s.right, md, checkpoint=checkpoint)
@@ -110,6 +113,7 @@ def main() -> None:
     p.add_argument("--out", default="runs/sgm_windows", type=Path, help="the training run's folder")
     p.add_argument("--checkpoint", type=Path, help="score this network instead of training one")
     p.add_argument("--penalties", type=Path, help="score sgm-learned with this penalty network instead")
+    p.add_argument("--band", type=Path, help="score best-learned with this band network instead")
     p.add_argument("--json", type=Path, help="write the scores here (refused if it exists)")
     args = p.parse_args()
     if args.json and args.json.exists():
@@ -118,25 +122,32 @@ def main() -> None:
     if not pool:
         raise SystemExit(f"{args.pool}: no ETH3D, Middlebury 2014 or KITTI pairs")
     split = {d: {k: [n for n, _, _ in v] for k, v in parts.items()} for d, parts in pool.items()}
-    checkpoint = args.penalties or args.checkpoint
-    if args.penalties and args.checkpoint:
-        raise SystemExit("give --checkpoint (the windows) or --penalties (sgm-learned), not both")
+    given = [(flag, v) for flag, v in (("--checkpoint", args.checkpoint), ("--penalties", args.penalties),
+                                       ("--band", args.band)) if v is not None]
+    if len(given) > 1:
+        raise SystemExit("give one of --checkpoint (the windows), --penalties (sgm-learned) and --band "
+                         f"(best-learned), not {' and '.join(f for f, _ in given)}")
+    checkpoint = given[0][1] if given else None
+    method = {"--penalties": "sgm-learned", "--band": "best-learned"}.get(given[0][0]) if given else None
     if checkpoint is None:
         with tempfile.TemporaryDirectory() as tmp:
             real = tuning_view(args.pool, split, Path(tmp))
             cfg = TrainConfig(**RECIPE, seed=args.seed, real=tuple(real))
             train(cfg, args.out)
         checkpoint = args.out / "best.pt"
-    given = (f" --penalties {args.penalties}" if args.penalties else
-             f" --checkpoint {args.checkpoint}" if args.checkpoint else f" --seed {args.seed}")
     recipe = RECIPE
-    if args.penalties:
+    if method == "sgm-learned":
         from stereo_edu.nn.network.penalties import load
 
         recipe = load(args.penalties)[1]["recipe"]
-    report = {"command": "python bench/tune_learned.py" + given, "recipe": recipe, "split": split}
+    elif method == "best-learned":
+        from stereo_edu.nn.network.band import load
+
+        recipe = load(args.band)[1]["recipe"]
+    command = f" {given[0][0]} {given[0][1]}" if given else f" --seed {args.seed}"
+    report = {"command": "python bench/tune_learned.py" + command, "recipe": recipe, "split": split}
     for part in ("tune", "held"):
-        scores = score(pool, part, checkpoint, penalties=args.penalties is not None)
+        scores = score(pool, part, checkpoint, learned_method=method)
         base = scores["sgbm-fill"]
         report[part] = {m: {"scores": v, "ratio": ratios(v, base)} for m, v in scores.items()}
         print(f"{part}:")

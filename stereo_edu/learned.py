@@ -25,7 +25,8 @@ __all__ = ["AD_CENSUS_CHECKPOINT", "CENSUS_CHECKPOINT", "CENSUS_PAPER_CHECKPOINT
            "DEFAULT_CHECKPOINT", "FINETUNED_CHECKPOINT", "LONG_CHECKPOINT", "LONG_FINETUNED_CHECKPOINT",
            "MAX_CHECKPOINT", "NONE_CHECKPOINT", "SGM_CHECKPOINT", "SYNTHETIC_CHECKPOINT", "WISE_CHECKPOINT",
            "ad_census_two_stream", "census_two_stream", "penalty_maps", "sgm_two_stream",
-           "sgm_windows_select", "two_stream", "PENALTIES_CHECKPOINT"]
+           "sgm_windows_select", "two_stream", "PENALTIES_CHECKPOINT",
+           "BAND_CHECKPOINT", "band_correction"]
 
 #: The default of ``"two-stream"`` (``data/checkpoints/`` of the repository): the weights of the
 #: long run's network :data:`LONG_CHECKPOINT` and of its fine-tuned copy
@@ -82,6 +83,8 @@ NONE_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("none.pt")
 #: :mod:`stereo_edu.nn.network.penalties`): SGM's P1 and P2 per pixel, learned on the tuning part of
 #: ``../shared/real-train`` by ``python bench/learn_penalties.py``.
 PENALTIES_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("sgm_penalties.pt")
+#: The default of ``best-learned``'s band network (:func:`band_correction`): ``python bench/learn_band.py``.
+BAND_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("band.pt")
 
 
 @functools.lru_cache(maxsize=8)
@@ -406,3 +409,37 @@ def penalty_maps(left, *, checkpoint=None) -> tuple[np.ndarray, np.ndarray]:
         factors = net(image)[0].double().numpy()
     return PIPELINE_SGM["p1"] * factors[0], PIPELINE_SGM["p2"] * factors[1]
 
+
+
+@functools.lru_cache(maxsize=8)
+def _band_net(path: str, mtime: float):
+    """The band network of a file version, in eval mode (cached, as :func:`_load` caches networks)."""
+    from .nn.network.band import load
+
+    return load(path)[0]
+
+
+def band_correction(features, *, checkpoint=None) -> np.ndarray:
+    """The correction of ``best-learned``'s band network at each pixel, in pixels.
+
+    Parameters
+    ----------
+    features : (C, H, W) ndarray
+        :func:`stereo_edu.ref.network.band.features` of ``best-classical``'s answer.
+    checkpoint : str or Path, optional
+        A :func:`stereo_edu.nn.network.band.save` file; by default :data:`BAND_CHECKPOINT`.
+
+    Returns
+    -------
+    (H, W) float32 ndarray
+        Within ``[-RANGE, RANGE]`` (:data:`stereo_edu.ref.network.band.RANGE`).
+    """
+    import torch
+
+    from .nn.network.model import kernel_threads
+
+    path = _checkpoint_path("best-learned", checkpoint, BAND_CHECKPOINT)
+    net = _band_net(str(path), path.stat().st_mtime)
+    x = torch.from_numpy(np.ascontiguousarray(features, dtype=np.float32))[None]
+    with kernel_threads(), torch.no_grad():
+        return net(x)[0].numpy()

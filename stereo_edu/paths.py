@@ -20,7 +20,7 @@ DATA = INSTALLED if INSTALLED.is_dir() else _PACKAGE.parent / "data"
 #: The files (glob patterns below ``data/``) that a wheel carries; ``setup.py`` holds the same list.
 WHEEL_FILES = ("checkpoints/two_stream_long_wise.pt", "checkpoints/census_windows.pt",
                "checkpoints/ad_census_windows.pt", "checkpoints/sgm_windows.pt",
-               "checkpoints/sgm_penalties.pt", "samples/**/*")
+               "checkpoints/sgm_penalties.pt", "checkpoints/band.pt", "samples/**/*")
 
 
 def missing_file(path: Path) -> str:

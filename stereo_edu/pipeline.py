@@ -25,7 +25,8 @@ from .ref.classical import patchmatch as ref_patchmatch
 from .ref.impl import available as numba_available
 
 __all__ = ["cost_volume", "aggregate", "match", "select", "refine", "learned_pipeline", "BEST_CLASSICAL",
-           "BEST_LEARNED", "SGM_LEARNED", "sgm_learned"]
+           "BEST_LEARNED", "SGM_LEARNED", "sgm_learned", "best_learned",
+           "best_learned_windows", "best_classical_band"]
 
 for _name, _fn in ref_cost.COSTS.items():
     registry.register_cost(_name)(_fn)
@@ -130,14 +131,30 @@ registry.register_matcher("patchmatch", peak=(0.0, 80), cost="tad-grad-planes", 
 BEST_LEARNED = {"method": "census+two-stream", "params": {"lr_check": True, "speckles": 100, "fill": True}}
 
 
-@registry.register_matcher("best-learned", peak=(15.5, 0), cost="census", measured="resident",
+@registry.register_matcher("best-learned:windows", peak=(15.5, 0), cost="census", measured="resident",
                            lr_checked=True, chapters=("07_evaluation",))
-def best_learned(left, right, max_disp: int, *, checkpoint=None, device: str = "cpu") -> np.ndarray:
-    """The :data:`BEST_LEARNED` pipeline as one method: ``se.match(..., method="best-learned")``.
+def best_learned_windows(left, right, max_disp: int, *, checkpoint=None, device: str = "cpu") -> np.ndarray:
+    """The :data:`BEST_LEARNED` pipeline as one method: ``se.match(..., method="best-learned:windows")``.
 
     ``census+two-stream`` (``checkpoint`` and ``device`` go to it), then the refinements of
     ``best-classical``: the left-right check (the network run a second time on the mirrored,
     swapped pair), speckle removal and hole filling.  Dense.
+
+    Parameters
+    ----------
+    left, right : (H, W) or (H, W, 3) ndarray
+        Rectified pair, uint8 or float in [0, 1]; the left image is the reference.
+    max_disp : int
+        Disparities ``0 .. max_disp - 1``.
+    checkpoint : str or Path, optional
+        The census windows' network; by default :data:`stereo_edu.learned.CENSUS_CHECKPOINT`.
+    device : str
+        Where the network runs (``"cpu"``, ``"cuda"``).
+
+    Returns
+    -------
+    disp : (H, W) float32 ndarray
+        Dense.
     """
     return match(left, right, max_disp, method=BEST_LEARNED["method"], checkpoint=checkpoint, device=device,
                  **BEST_LEARNED["params"])
@@ -187,6 +204,85 @@ def sgm_learned(left, right, max_disp: int, *, checkpoint=None) -> np.ndarray:
     preset = BEST_CLASSICAL
     return match(left, right, max_disp, cost=preset["cost"], method=preset["method"],
                  cost_params=preset["cost_params"], **{**preset["params"], "p1": p1, "p2": p2})
+
+def best_classical_band(left, right, max_disp: int) -> dict:
+    """``best-classical``'s answer with what ``best-learned`` reads beside it, from one pass.
+
+    Parameters
+    ----------
+    left, right : (H, W, 3) or (H, W) ndarray
+        Rectified pair, uint8 or float in [0, 1]; the left image is the reference.
+    max_disp : int
+        Disparities ``0 .. max_disp - 1``.
+
+    Returns
+    -------
+    dict
+        ``disp``: (H, W) float32, ``se.match(..., method="best-classical")``'s map; ``holes``: (H, W) bool,
+        where filling gave it (the left-right check's holes and the speckles); ``band``:
+        (2 R + 1, H, W) float32, SGM's aggregated costs at the disparities nearest ``disp``
+        (:func:`stereo_edu.ref.network.band.gather_band`); ``left``: the checked left image.
+    """
+    from .ref.network.band import gather_band
+
+    checked = check_pair(left, right)[0]
+    max_disp = check_max_disp("max_disp", max_disp, checked.shape[1])
+    preset = BEST_CLASSICAL
+    p = preset["params"]
+    sgm_params = {k: p[k] for k in ("p1", "p2", "adaptive_p2")}
+    if _fusable((left, right), preset["cost"], preset["method"], preset["cost_params"], sgm_params):
+        _check_memory("fused", checked.shape[:2], max_disp)
+        volume, *views = fused.ad_census_sgm_volume(left, right, max_disp, outside=p["outside"], winners=True,
+                                                    layout="hwd", **preset["cost_params"], **sgm_params)
+        volume = volume.transpose(2, 0, 1)      # the pass's scratch as (D, H, W), read before any other pass
+    else:
+        volume = aggregate(cost_volume(left, right, max_disp, cost=preset["cost"], outside=p["outside"],
+                                       **preset["cost_params"]), checked, method="sgm", **sgm_params)
+        views = ref_disparity.wta_both_views(volume)
+    disp = ref_disparity.lr_check(*views, threshold=p["lr_threshold"])
+    disp = ref_disparity.subpixel(volume, disp, fit=p["subpixel"]).astype(np.float32)
+    disp = refine(disp, checked, speckles=p["speckles"])
+    holes = np.isnan(disp)
+    disp = refine(disp, checked, fill=True, median_radius=p["median_radius"])
+    return {"disp": disp, "holes": holes, "band": gather_band(volume, disp), "left": checked}
+
+
+#: Memory: SGM's volume kept beside the pass's scratch (two volumes), and the band network's
+#: activations at full resolution (16 channels in float32, plus its features and the band).
+@registry.register_matcher("best-learned", peak=(2.0, 60), cost="ad-census", lr_checked=True,
+                           measured="resident", chapters=("05_learned_aggregation", "07_evaluation"))
+def best_learned(left, right, max_disp: int, *, checkpoint=None) -> np.ndarray:
+    """``best-classical``, then a learned look at SGM's costs around its answer: the best pipeline.
+
+    :func:`best_classical_band` runs ``best-classical`` whole and keeps, at every pixel, SGM's
+    aggregated costs at the seven disparities nearest its answer.  The band network of
+    ``checkpoint`` (:class:`stereo_edu.nn.network.band.BandNet`, trained by
+    ``python bench/learn_band.py``) reads them with the answer's local shape, the image's gradient
+    and the filled pixels, and corrects the answer by at most 1.5 px.  An untrained network
+    (a zero head) gives ``best-classical`` itself.
+
+    Parameters
+    ----------
+    left, right : (H, W, 3) ndarray
+        Rectified pair, uint8 or float in [0, 1]; the left image is the reference.
+    max_disp : int
+        Disparities ``0 .. max_disp - 1``.
+    checkpoint : str or Path, optional
+        A band network (:func:`stereo_edu.nn.network.band.save`); by default
+        :data:`stereo_edu.learned.BAND_CHECKPOINT`.
+
+    Returns
+    -------
+    disp : (H, W) float32 ndarray
+        Dense.
+    """
+    from .learned import band_correction
+    from .ref.network.band import features
+
+    parts = best_classical_band(left, right, max_disp)
+    x = features(parts["disp"], parts["holes"], parts["band"], parts["left"])
+    return parts["disp"] + band_correction(x, checkpoint=checkpoint)
+
 
 #: The learned windows on SGM's volume inside the best pipeline: ``sgm+two-stream`` read by
 #: winner-take-all with ``best-classical``'s subpixel fit and left-right check (on the same fused

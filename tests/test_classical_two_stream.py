@@ -215,13 +215,13 @@ def test_best_learned_is_the_census_windows_with_the_best_pipelines_refinements(
 
     path = census_checkpoint[0]
     assert BEST_LEARNED["params"] == {"lr_check": True, "speckles": 100, "fill": True}
-    best = se.match(*pair, 16, method="best-learned", checkpoint=path)
+    best = se.match(*pair, 16, method="best-learned:windows", checkpoint=path)
     want = se.match(*pair, 16, method="census+two-stream", checkpoint=path, lr_check=True,
                     speckles=100, fill=True)
     np.testing.assert_array_equal(best, want)
     assert np.isfinite(best).all()
-    with pytest.raises(ValueError, match="'best-learned' runs its own left-right check"):
-        se.match(*pair, 16, method="best-learned", checkpoint=path, lr_check=True)
+    with pytest.raises(ValueError, match="'best-learned:windows' runs its own left-right check"):
+        se.match(*pair, 16, method="best-learned:windows", checkpoint=path, lr_check=True)
 
 
 def test_census_two_stream_refuses_other_costs(tmp_path, pair):

@@ -25,7 +25,7 @@ def _timed(run):
 
 def _demo_runs(s, args) -> dict:
     """The rows of ``demo``: each a name and the call that matches the sample ``s``."""
-    from ..learned import CENSUS_CHECKPOINT, DEFAULT_CHECKPOINT
+    from ..learned import BAND_CHECKPOINT, CENSUS_CHECKPOINT, DEFAULT_CHECKPOINT
     from ..peers import opencv_sgbm
 
     runs = {f"{m} ({args.cost})": (lambda m=m: match(s.left, s.right, s.max_disp, method=m, cost=args.cost))
@@ -39,7 +39,7 @@ def _demo_runs(s, args) -> dict:
         runs["census+two-stream (learned)"] = lambda: match(s.left, s.right, s.max_disp,
                                                             method="census+two-stream")
     runs["best classical"] = lambda: match(s.left, s.right, s.max_disp, method="best-classical")
-    if CENSUS_CHECKPOINT.is_file():
+    if BAND_CHECKPOINT.is_file():
         runs["best learned"] = lambda: match(s.left, s.right, s.max_disp, method="best-learned")
     runs["opencv-sgbm"] = lambda: opencv_sgbm(s.left, s.right, s.max_disp)
     runs["opencv-sgbm + fill"] = lambda: match(s.left, s.right, s.max_disp, method="opencv-sgbm", fill=True)
@@ -89,7 +89,7 @@ def cmd_demo(args) -> int:
     best = PRESETS["best-classical"]
     options = ", ".join(f"{k}={v}" for k, v in {**best["cost_params"], **best["params"]}.items())
     print(f"best classical = cost {best['cost']}, method {best['method']}, {options}; "
-          "best learned = census+two-stream, then lr_check, speckles=100 and fill; "
+          "best learned = best classical, then the band network's correction from SGM's costs near it; "
           "opencv-sgbm: StereoSGBM 3-way, block 5, with and without the same hole filling")
     from ..viz import plot_comparison
 
