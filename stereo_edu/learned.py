@@ -413,10 +413,13 @@ def penalty_maps(left, *, checkpoint=None) -> tuple[np.ndarray, np.ndarray]:
 
 @functools.lru_cache(maxsize=8)
 def _band_net(path: str, mtime: float):
-    """The band network of a file version, in eval mode (cached, as :func:`_load` caches networks)."""
+    """The band network of a file version, in eval mode (cached, as :func:`_load` caches networks), its
+    weights laid out channels-last: on a CPU the convolutions then run about twice as fast."""
+    import torch
+
     from .nn.network.band import load
 
-    return load(path)[0]
+    return load(path)[0].to(memory_format=torch.channels_last)
 
 
 def band_correction(features, *, checkpoint=None) -> np.ndarray:
@@ -441,5 +444,5 @@ def band_correction(features, *, checkpoint=None) -> np.ndarray:
     path = _checkpoint_path("best-learned", checkpoint, BAND_CHECKPOINT)
     net = _band_net(str(path), path.stat().st_mtime)
     x = torch.from_numpy(np.ascontiguousarray(features, dtype=np.float32))[None]
-    with kernel_threads(), torch.no_grad():
-        return net(x)[0].numpy()
+    with kernel_threads(), torch.inference_mode():
+        return np.ascontiguousarray(net(x.contiguous(memory_format=torch.channels_last))[0].numpy())

@@ -132,7 +132,7 @@ BEST_LEARNED = {"method": "census+two-stream", "params": {"lr_check": True, "spe
 
 
 @registry.register_matcher("best-learned:windows", peak=(15.5, 0), cost="census", measured="resident",
-                           lr_checked=True, chapters=("07_evaluation",))
+                           lr_checked=True, chapters=("05b_beyond_the_paper",))
 def best_learned_windows(left, right, max_disp: int, *, checkpoint=None, device: str = "cpu") -> np.ndarray:
     """The :data:`BEST_LEARNED` pipeline as one method: ``se.match(..., method="best-learned:windows")``.
 
@@ -230,27 +230,30 @@ def best_classical_band(left, right, max_disp: int) -> dict:
     preset = BEST_CLASSICAL
     p = preset["params"]
     sgm_params = {k: p[k] for k in ("p1", "p2", "adaptive_p2")}
+    choice = {"subpixel": p["subpixel"], "lr_check": True, "lr_threshold": p["lr_threshold"]}
     if _fusable((left, right), preset["cost"], preset["method"], preset["cost_params"], sgm_params):
         _check_memory("fused", checked.shape[:2], max_disp)
-        volume, *views = fused.ad_census_sgm_volume(left, right, max_disp, outside=p["outside"], winners=True,
-                                                    layout="hwd", **preset["cost_params"], **sgm_params)
-        volume = volume.transpose(2, 0, 1)      # the pass's scratch as (D, H, W), read before any other pass
+        # the pass's (H, W, D) scratch, read below before any other pass can reuse it
+        disp, volume = fused.ad_census_sgm_select(left, right, max_disp, outside=p["outside"],
+                                                  with_volume=True, **choice, **preset["cost_params"],
+                                                  **sgm_params)
+        axis = 2
     else:
         volume = aggregate(cost_volume(left, right, max_disp, cost=preset["cost"], outside=p["outside"],
                                        **preset["cost_params"]), checked, method="sgm", **sgm_params)
-        views = ref_disparity.wta_both_views(volume)
-    disp = ref_disparity.lr_check(*views, threshold=p["lr_threshold"])
-    disp = ref_disparity.subpixel(volume, disp, fit=p["subpixel"]).astype(np.float32)
+        disp, axis = select(volume, **choice), 0
     disp = refine(disp, checked, speckles=p["speckles"])
     holes = np.isnan(disp)
     disp = refine(disp, checked, fill=True, median_radius=p["median_radius"])
-    return {"disp": disp, "holes": holes, "band": gather_band(volume, disp), "left": checked}
+    return {"disp": disp, "holes": holes, "band": gather_band(volume, disp, axis=axis), "left": checked}
 
 
-#: Memory: SGM's volume kept beside the pass's scratch (two volumes), and the band network's
-#: activations at full resolution (16 channels in float32, plus its features and the band).
-@registry.register_matcher("best-learned", peak=(2.0, 60), cost="ad-census", lr_checked=True,
-                           measured="resident", chapters=("05_learned_aggregation", "07_evaluation"))
+#: Memory: the fused pass's volume, which the band is read from, and the refinements, the band, the
+#: features and the network's activations (16 channels) at full resolution: the growth of the resident
+#: size over ``se.match`` on Motorcycle (500x741, D = 64: 239 MiB) and the KITTI 2015 frame (375x1242,
+#: D = 192: 583 MiB), fitted by (volumes, planes).
+@registry.register_matcher("best-learned", peak=(1.25, 90), cost="ad-census", lr_checked=True,
+                           measured="resident", chapters=("05b_beyond_the_paper", "07_evaluation"))
 def best_learned(left, right, max_disp: int, *, checkpoint=None) -> np.ndarray:
     """``best-classical``, then a learned look at SGM's costs around its answer: the best pipeline.
 

@@ -311,3 +311,47 @@ def method_row_problems(row) -> list[str]:
         elif not re.search(rf"(?<![\w+:-]){re.escape(row.name)}(?![\w+:-])", checked_outputs(notebook)):
             problems.append(f"chapter {chapter!r} prints no checked row of it")
     return problems
+
+
+def card_score_rows(heading: str, scores: dict, learned: str) -> int:
+    """Check the score table of the model card under ``heading`` (data/checkpoints/README.md) against the
+    pool search's JSON ``scores``: each row of ``learned`` (its "learned" entry) or `best-classical`, on the
+    tuning or held-back part, holds the JSON's values to 2 decimals and ratios to 3.  Returns the rows
+    seen."""
+    card = (ROOT / "data" / "checkpoints" / "README.md").read_text()
+    start = card.index(heading)
+    section = card[start:card.index("\n## ", start)]
+    names = {learned: "learned", "`best-classical`": "best-classical"}
+    parts = {"tuning": "tune", "held back": "held"}
+    seen = 0
+    for line in section.splitlines():
+        cells = [c.strip().replace("*", "") for c in line.strip("|").split("|")]
+        if len(cells) != 5 or cells[0] not in parts or cells[1] not in names:
+            continue
+        entry = scores[parts[cells[0]]][names[cells[1]]]
+        columns = [("eth3d", "bad1"), ("middlebury", "bad2"), ("kitti", "d1")]
+        for cell, (dataset, metric) in zip(cells[2:], columns, strict=True):
+            value, ratio = cell.replace("(", "").replace(")", "").split()
+            assert float(value) == round(entry["scores"][dataset][metric], 2), (line, dataset)
+            assert float(ratio) == round(entry["ratio"][dataset], 3), (line, dataset)
+        seen += 1
+    return seen
+
+
+def check_shipped_small_network(path, load, recipe: dict, monkeypatch) -> dict:
+    """A shipped small network (the penalty or the band network) loads with ``weights_only``, in eval mode,
+    by the ``recipe`` of its bench script, and holds the history CSV beside it (``NAME_history.csv``),
+    whose last row is the recipe's last step within an hour of steps.  Returns the file's entries."""
+    import csv
+    import io
+
+    calls, real = [], torch.load
+    monkeypatch.setattr(torch, "load", lambda *a, **kw: calls.append(kw) or real(*a, **kw))
+    net, info = load(path)
+    assert calls and all(kw.get("weights_only") is True for kw in calls) and not net.training
+    assert {k: info["recipe"][k] for k in recipe} == recipe
+    assert info["history"] == path.with_name(f"{path.stem}_history.csv").read_text()
+    rows = list(csv.DictReader(io.StringIO(info["history"])))
+    assert int(rows[-1]["step"]) == info["recipe"]["steps"]               # the run's last step, no choice
+    assert float(rows[-1]["seconds"]) < 60 * 60                            # within an hour of steps
+    return {**info, "rows": rows}

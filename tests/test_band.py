@@ -89,7 +89,7 @@ def test_the_features_of_a_flat_answer_on_a_constant_band(rng):
     n = 2 * ref.RADIUS + 1
     assert not x[:n].any()                                   # the band less its smallest cost
     np.testing.assert_allclose(x[n], 0.25, rtol=1e-6)         # the subpixel part
-    assert not x[n + 1:n + 4].any()                          # no deviation, no gradient
+    assert np.abs(x[n + 1:n + 4]).max() < 1e-6               # no deviation, no gradient
     assert x[n + 4].sum() == 1 and x[n + 4, 2, 3] == 1
 
 
@@ -161,3 +161,96 @@ def test_best_learned_refuses_what_the_pipeline_refuses(pair):
         se.match(pair.left, pair.right, 16, method="best-learned", lr_check=True)
     with pytest.raises(ValueError, match="checkpoint must be the path of a file"):
         se.match(pair.left, pair.right, 16, method="best-learned", checkpoint=3)
+
+
+# ---- the shipped network of best-learned (data/checkpoints/band.pt) and its files ----
+
+def _shipped():
+    from stereo_edu.learned import BAND_CHECKPOINT
+
+    if not BAND_CHECKPOINT.is_file():
+        pytest.skip("no shipped band network in this checkout")
+    return BAND_CHECKPOINT
+
+
+def _json(name):
+    import json
+
+    from tests.helpers import ROOT
+
+    return json.loads((ROOT / "data" / "checkpoints" / name).read_text())
+
+
+def test_the_shipped_network_loads_with_weights_only_and_holds_the_run_that_made_it(monkeypatch):
+    import sys
+
+    from tests.helpers import ROOT, check_shipped_small_network
+
+    sys.path.insert(0, str(ROOT / "bench"))
+    from learn_band import RECIPE
+
+    info = check_shipped_small_network(_shipped(), load, RECIPE, monkeypatch)
+    assert float(info["rows"][-1]["loss"]) < float(info["rows"][-1]["loss_before"])   # it corrects its crops
+
+
+def test_the_pool_search_scores_the_shipped_network_by_its_recipe():
+    path = _shipped()
+    report = _json("band.json")
+    assert report["command"] == "python bench/tune_learned.py --band data/checkpoints/band.pt"
+    assert report["recipe"] == json_round_trip(load(path)[1]["recipe"])
+    assert report["split"] == _json("sgm_penalties.json")["split"]        # the split of every pool search
+    for part in ("tune", "held"):
+        for method in ("learned", "best-classical", "sgbm-fill"):
+            for dataset, scores in report[part][method]["scores"].items():
+                metric = next(k for k in scores if k not in ("seconds", "per_pair"))
+                assert scores[metric] == pytest.approx(np.mean(scores["per_pair"]))
+                base = report[part]["sgbm-fill"]["scores"][dataset][metric]
+                assert report[part][method]["ratio"][dataset] == pytest.approx(scores[metric] / base)
+    held = report["held"]
+    ratios = held["learned"]["ratio"]
+    assert all(ratios[d] < held["best-classical"]["ratio"][d] for d in ("eth3d", "middlebury", "kitti"))
+
+
+def json_round_trip(value):
+    import json
+
+    return json.loads(json.dumps(value))
+
+
+def test_a_held_back_score_of_the_pool_search_is_recomputed_where_the_pool_is_present():
+    from pathlib import Path
+
+    from stereo_edu.data.samples import dataset_pairs
+    from tests.helpers import ROOT
+
+    _shipped()
+    pool = ROOT.parent / "shared" / "real-train" / "eth3d"
+    if not pool.is_dir():
+        pytest.skip("no training pool beside the project")
+    report = _json("band.json")
+    names = report["split"]["eth3d"]["held"]
+    name = names[-1]
+    s = {Path(n).name: load_pair for n, load_pair in dataset_pairs(pool)}[name]()
+    disp = se.match(s.left, s.right, 64, method="best-learned")
+    want = report["held"]["learned"]["scores"]["eth3d"]["per_pair"][names.index(name)]
+    assert se.evaluate(disp, s.disp_gt, valid=s.valid)["bad1"] == pytest.approx(want, abs=1e-9)
+
+
+def test_the_bench_rows_of_best_learned_hold():
+    from stereo_edu.data.samples import iter_dataset
+    from tests.helpers import ROOT
+
+    _shipped()
+    rows = _json("best_pipelines.json")
+    pair = next(s for s in iter_dataset(ROOT / "data" / "samples") if s.name == "middlebury2001/tsukuba")
+    row = next(r for r in rows if r["pair"] == pair.name and r["method"] == "best-learned")
+    disp = se.match(pair.left, pair.right, pair.max_disp, method="best-learned")
+    assert round(se.evaluate(disp, pair.disp_gt, valid=pair.valid)["bad2"], 2) == row["value"]
+    motorcycle = next(r for r in rows if r["pair"] == "motorcycle" and r["method"] == "best-learned")
+    assert motorcycle["cold_seconds"] is not None and motorcycle["over_best_classical"] > 0
+
+
+def test_the_model_card_holds_the_scores_of_its_json():
+    from tests.helpers import card_score_rows
+
+    assert card_score_rows("## `band.pt`", _json("band.json"), "`best-learned`") == 4

@@ -103,26 +103,14 @@ def _shipped():
 
 
 def test_the_shipped_network_loads_with_weights_only_and_holds_the_run_that_made_it(monkeypatch):
-    import csv
-    import io
     import sys
 
-    from tests.helpers import ROOT
+    from tests.helpers import ROOT, check_shipped_small_network
 
-    path = _shipped()
-    calls, real = [], torch.load
-    monkeypatch.setattr(torch, "load", lambda *a, **kw: calls.append(kw) or real(*a, **kw))
-    net, info = load(path)
-    assert calls and all(kw.get("weights_only") is True for kw in calls) and not net.training
     sys.path.insert(0, str(ROOT / "bench"))
     from learn_penalties import RECIPE
 
-    recipe = info["recipe"]
-    assert {k: recipe[k] for k in RECIPE} == RECIPE
-    assert info["history"] == path.with_name("sgm_penalties_history.csv").read_text()
-    rows = list(csv.DictReader(io.StringIO(info["history"])))
-    assert int(rows[-1]["step"]) == recipe["steps"]                       # the run's last step, no choice
-    assert float(rows[-1]["seconds"]) < 60 * 60                            # within an hour of steps
+    check_shipped_small_network(_shipped(), load, RECIPE, monkeypatch)
 
 
 def test_the_bench_rows_of_sgm_learned_hold():
@@ -185,24 +173,7 @@ def test_a_held_back_score_of_the_pool_search_is_recomputed_where_the_pool_is_pr
 def test_the_model_card_holds_the_scores_of_its_json():
     import json
 
-    from tests.helpers import ROOT
+    from tests.helpers import ROOT, card_score_rows
 
     scores = json.loads((ROOT / "data" / "checkpoints" / "sgm_penalties.json").read_text())
-    card = (ROOT / "data" / "checkpoints" / "README.md").read_text()
-    start = card.index("## `sgm_penalties.pt`")
-    section = card[start:card.index("\n## ", start)]
-    names = {"`sgm-learned`": "learned", "`best-classical`": "best-classical"}
-    parts = {"tuning": "tune", "held back": "held"}
-    seen = 0
-    for line in section.splitlines():
-        cells = [c.strip().replace("*", "") for c in line.strip("|").split("|")]
-        if len(cells) != 5 or cells[0] not in parts or cells[1] not in names:
-            continue
-        entry = scores[parts[cells[0]]][names[cells[1]]]
-        columns = [("eth3d", "bad1"), ("middlebury", "bad2"), ("kitti", "d1")]
-        for cell, (dataset, metric) in zip(cells[2:], columns, strict=True):
-            value, ratio = cell.replace("(", "").replace(")", "").split()
-            assert float(value) == round(entry["scores"][dataset][metric], 2)
-            assert float(ratio) == round(entry["ratio"][dataset], 3)
-        seen += 1
-    assert seen == 4
+    assert card_score_rows("## `sgm_penalties.pt`", scores, "`sgm-learned`") == 4

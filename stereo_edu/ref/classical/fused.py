@@ -265,7 +265,7 @@ def ad_census_sgm_select(left, right, max_disp: int, *, subpixel: bool | str | N
                          lambda_census: float = 0.3, lambda_ad: float = 0.1,
                          p1: float | np.ndarray = _sgm.DEFAULT_P1, p2: float | np.ndarray = _sgm.DEFAULT_P2,
                          paths=8, adaptive_p2: bool = False,
-                         outside: str = "worst") -> np.ndarray:
+                         outside: str = "worst", with_volume: bool = False):
     """The left view's disparity after AD-Census, SGM and the selection of ``stereo_edu.select``.
 
     Winner-take-all, then the left-right check on the integer winners of both views (with
@@ -297,11 +297,16 @@ def ad_census_sgm_select(left, right, max_disp: int, *, subpixel: bool | str | N
         (H, W) penalty maps.
     outside : {"worst", "mean"}
         The cost where ``x - d < 0``, as in :func:`ad_census_sgm`.
+    with_volume : bool
+        Also return the aggregated volume the pass selected from, as
+        :func:`ad_census_sgm_volume` gives it with ``layout="hwd"`` (the pass's own scratch, which the
+        same thread's next call at the same sizes may overwrite).
 
     Returns
     -------
     disp : (H, W) float32 ndarray
         The left view's disparity; NaN where the left-right check refused it.
+    volume : (H, W, D) float32 ndarray, with ``with_volume``
 
     Examples
     --------
@@ -314,11 +319,13 @@ def ad_census_sgm_select(left, right, max_disp: int, *, subpixel: bool | str | N
     """
     fit = None if subpixel is None else subpixel_fit(subpixel)
     lr_check = check_bool("lr_check", lr_check)
-    disp, disp_right, offset = _sgm_wta(left, right, max_disp, fit, radius, lambda_census, lambda_ad,
-                                        p1, p2, paths, adaptive_p2, outside)
+    with_volume = check_bool("with_volume", with_volume)
+    disp, disp_right, offset, *store = _sgm_wta(left, right, max_disp, fit, radius, lambda_census, lambda_ad,
+                                                p1, p2, paths, adaptive_p2, outside, keep=with_volume)
     if lr_check:
         disp = lr_check_maps(disp, disp_right, threshold=lr_threshold)
-    return disp + offset if fit else disp
+    disp = disp + offset if fit else disp
+    return (disp, store[0]) if with_volume else disp
 
 
 def pipeline_sgm_volume(left: np.ndarray, right: np.ndarray, max_disp: int, *, layout: str = "dhw",

@@ -32,7 +32,7 @@ RANGE = 1.5
 CHANNELS = 2 * RADIUS + 1 + 5
 
 
-def gather_band(volume: np.ndarray, disp: np.ndarray, radius: int = RADIUS) -> np.ndarray:
+def gather_band(volume: np.ndarray, disp: np.ndarray, radius: int = RADIUS, *, axis: int = 0) -> np.ndarray:
     """The costs of ``volume`` at the ``2 radius + 1`` whole disparities nearest ``disp``.
 
     Disparities outside ``0 .. D - 1`` read the nearest end of the volume.
@@ -40,11 +40,15 @@ def gather_band(volume: np.ndarray, disp: np.ndarray, radius: int = RADIUS) -> n
     Parameters
     ----------
     volume : (D, H, W) float ndarray
-        An aggregated cost volume; lower is better.
+        An aggregated cost volume; lower is better.  With ``axis=2``, (H, W, D): the layout of the
+        compiled pass (:func:`stereo_edu.ref.classical.fused.ad_census_sgm_select`), whose costs of
+        one pixel lie side by side.
     disp : (H, W) float ndarray
         A dense disparity map (no NaN), in pixels.
     radius : int
         The band's half-width.
+    axis : {0, 2}
+        The disparity axis of ``volume``.
 
     Returns
     -------
@@ -58,15 +62,19 @@ def gather_band(volume: np.ndarray, disp: np.ndarray, radius: int = RADIUS) -> n
     [[0.0, 3.0], [0.0, 4.0], [1.0, 4.0]]
     """
     volume, disp = np.asarray(volume), np.asarray(disp)
-    if volume.ndim != 3 or disp.shape != volume.shape[1:]:
-        raise ValueError(f"volume must be (D, H, W) and disp (H, W) of the same H, W, got {volume.shape} and "
-                         f"{disp.shape}")
+    if axis not in (0, 2):
+        raise ValueError(f"axis must be 0 (a (D, H, W) volume) or 2 ((H, W, D)), got {axis!r}")
+    if volume.ndim == 3:
+        volume = np.moveaxis(volume, axis, 2)                    # (H, W, D): a view
+    if volume.ndim != 3 or disp.shape != volume.shape[:2]:
+        raise ValueError(f"volume must be {'(D, H, W)' if axis == 0 else '(H, W, D)'} and disp (H, W) of the "
+                         f"same H, W, got {np.shape(volume)} and {disp.shape}")
     if not np.isfinite(disp).all():
         raise ValueError("disp must be dense (no NaN or inf): the band is read around every pixel's answer")
-    centre = np.rint(disp).astype(np.int64)
-    rows, cols = np.indices(disp.shape)
-    D = volume.shape[0]
-    return np.stack([volume[np.clip(centre + k, 0, D - 1), rows, cols] for k in range(-radius, radius + 1)])
+    D = volume.shape[2]
+    nearest = np.rint(disp).astype(np.int64)[..., None] + np.arange(-radius, radius + 1)
+    band = np.take_along_axis(volume, np.clip(nearest, 0, D - 1), axis=2)     # (H, W, 2 radius + 1)
+    return np.ascontiguousarray(band.transpose(2, 0, 1))
 
 
 def box_mean(x: np.ndarray, size: int) -> np.ndarray:
@@ -77,14 +85,11 @@ def box_mean(x: np.ndarray, size: int) -> np.ndarray:
     >>> box_mean(np.array([[1.0, 2.0, 3.0]]), 3).tolist()
     [[1.5, 2.0, 2.5]]
     """
-    r = size // 2
-    padded = np.pad(np.asarray(x, np.float64), r)
-    inside = np.pad(np.ones(np.shape(x)), r)
-    sums = []
-    for a in (padded, inside):
-        c = np.cumsum(np.cumsum(np.pad(a, ((1, 0), (1, 0))), 0), 1)
-        sums.append(c[size:, size:] - c[:-size, size:] - c[size:, :-size] + c[:-size, :-size])
-    return sums[0] / sums[1]
+    from scipy import ndimage
+
+    x = np.asarray(x, np.float64)
+    inside = ndimage.uniform_filter(np.ones_like(x), size, mode="constant")
+    return ndimage.uniform_filter(x, size, mode="constant") / inside
 
 
 def features(disp: np.ndarray, holes: np.ndarray, band: np.ndarray, left: np.ndarray) -> np.ndarray:
@@ -111,7 +116,7 @@ def features(disp: np.ndarray, holes: np.ndarray, band: np.ndarray, left: np.nda
     """
     disp = np.asarray(disp, np.float64)
     H, W = disp.shape
-    band = np.asarray(band, np.float64)
+    band = np.asarray(band)
     if band.shape != (2 * RADIUS + 1, H, W) or np.shape(holes) != (H, W):
         raise ValueError(f"band must be ({2 * RADIUS + 1}, {H}, {W}) and holes ({H}, {W}) for a {W}x{H} "
                          f"disp, got {band.shape} and {np.shape(holes)}")
@@ -119,13 +124,17 @@ def features(disp: np.ndarray, holes: np.ndarray, band: np.ndarray, left: np.nda
     grey = grey.mean(axis=2) if grey.ndim == 3 else grey
     if grey.shape != (H, W):
         raise ValueError(f"left must be {W}x{H} as disp is, got {grey.shape[1]}x{grey.shape[0]}")
-    gx = np.abs(np.diff(grey, axis=1, append=grey[:, -1:]))
-    gy = np.abs(np.diff(grey, axis=0, append=grey[-1:]))
-    planes = [np.clip((band - band.min(axis=0)) * 4, 0, 2),
-              np.stack([disp - np.rint(disp), np.clip(disp - box_mean(disp, 5), -8, 8) / 4,
-                        np.clip(disp - box_mean(disp, 11), -16, 16) / 8, np.clip(gx + gy, 0, 0.5) * 4,
-                        np.asarray(holes, np.float64)])]
-    return np.concatenate(planes).astype(np.float32)
+    out = np.empty((CHANNELS, H, W), np.float32)
+    n = 2 * RADIUS + 1
+    np.clip((band - band.min(axis=0)) * 4, 0, 2, out=out[:n], casting="unsafe")
+    out[n] = disp - np.rint(disp)
+    out[n + 1] = np.clip(disp - box_mean(disp, 5), -8, 8) / 4
+    out[n + 2] = np.clip(disp - box_mean(disp, 11), -16, 16) / 8
+    gradient = np.abs(np.diff(grey, axis=1, append=grey[:, -1:]))
+    gradient += np.abs(np.diff(grey, axis=0, append=grey[-1:]))
+    out[n + 3] = np.clip(gradient, 0, 0.5) * 4
+    out[n + 4] = holes
+    return out
 
 
 def band_net(params: dict[str, np.ndarray], x: np.ndarray) -> np.ndarray:
