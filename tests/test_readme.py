@@ -66,13 +66,17 @@ def test_the_methods_table_names_every_method():
 
 
 def test_the_readmes_summary_holds_to_the_files():
-    """"best-classical has fewer bad pixels than SGBM + fill on all three held-back datasets, and no
-    learned method beats it on all three"."""
+    """"best-classical has fewer bad pixels than SGBM + fill on all three held-back datasets, and
+    best-learned fewer still on all three", with the ratios it gives."""
     tune = json.loads((ROOT / "data/presets/tune_classical.json").read_text())
     assert all(r < 1 for r in tune["chosen"]["best-classical"]["held_ratio"].values())
-    learned = json.loads((ROOT / "data/checkpoints/sgm_windows.json").read_text())["held"]
-    assert not all(learned["learned"]["ratio"][d] < learned["best-classical"]["ratio"][d]
-                   for d in ("eth3d", "middlebury", "kitti"))
+    band = json.loads((ROOT / "data/checkpoints/band.json").read_text())["held"]
+    datasets = ("eth3d", "middlebury", "kitti")
+    assert all(band["learned"]["ratio"][d] < band["best-classical"]["ratio"][d] for d in datasets)
+    summary = README[README.index("## Where the results live"):README.index("## Layout")]
+    for method in ("learned", "best-classical"):
+        assert ", ".join(f"{band[method]['ratio'][d]:.3f}" for d in datasets[:2]) in summary
+        assert f"and {band[method]['ratio']['kitti']:.3f}" in summary
 
 
 def test_the_results_page_reads_every_measurement_file():
