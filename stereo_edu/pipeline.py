@@ -205,6 +205,7 @@ def sgm_learned(left, right, max_disp: int, *, checkpoint=None) -> np.ndarray:
     return match(left, right, max_disp, cost=preset["cost"], method=preset["method"],
                  cost_params=preset["cost_params"], **{**preset["params"], "p1": p1, "p2": p2})
 
+
 def best_classical_band(left, right, max_disp: int) -> dict:
     """``best-classical``'s answer with what ``best-learned`` reads beside it, from one pass.
 
@@ -238,7 +239,8 @@ def best_classical_band(left, right, max_disp: int) -> dict:
                                                   with_volume=True, **choice, **preset["cost_params"],
                                                   **sgm_params)
         axis = 2
-    else:
+    else:                                   # not 8-bit: the stages one by one, as best-classical runs them
+        _check_memory("sgm", checked.shape[:2], max_disp)
         volume = aggregate(cost_volume(left, right, max_disp, cost=preset["cost"], outside=p["outside"],
                                        **preset["cost_params"]), checked, method="sgm", **sgm_params)
         disp, axis = select(volume, **choice), 0
@@ -266,7 +268,7 @@ def best_learned(left, right, max_disp: int, *, checkpoint=None) -> np.ndarray:
 
     Parameters
     ----------
-    left, right : (H, W, 3) ndarray
+    left, right : (H, W) or (H, W, 3) ndarray
         Rectified pair, uint8 or float in [0, 1]; the left image is the reference.
     max_disp : int
         Disparities ``0 .. max_disp - 1``.

@@ -154,6 +154,16 @@ def test_best_learned_with_an_untrained_network_is_best_classical(tmp_path, pair
     assert 0 < np.abs(out - base).max() <= ref.RANGE + 1e-6
 
 
+def test_on_a_pair_that_is_not_8_bit_the_stages_run_one_by_one_and_still_give_best_classical(tmp_path, pair):
+    rng = np.random.default_rng(12)
+    left, right = (np.clip(im / 255 + rng.normal(0, 1e-3, im.shape), 0, 1) for im in (pair.left, pair.right))
+    zero = save(tmp_path / "zero.pt", BandNet(4), recipe={})
+    got = se.match(left, right, 16, method="best-learned", checkpoint=zero)
+    np.testing.assert_array_equal(got, se.match(left, right, 16, method="best-classical"))
+    parts = best_classical_band(left, right, 16)
+    assert parts["band"].shape == (2 * ref.RADIUS + 1, *got.shape) and np.isfinite(parts["band"]).all()
+
+
 def test_best_learned_refuses_what_the_pipeline_refuses(pair):
     with pytest.raises(ValueError, match="max_disp"):
         se.match(pair.left, pair.right, 500, method="best-learned")
