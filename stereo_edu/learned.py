@@ -410,7 +410,6 @@ def penalty_maps(left, *, checkpoint=None) -> tuple[np.ndarray, np.ndarray]:
     return PIPELINE_SGM["p1"] * factors[0], PIPELINE_SGM["p2"] * factors[1]
 
 
-
 @functools.lru_cache(maxsize=8)
 def _band_net(path: str, mtime: float):
     """The band network of a file version, in eval mode (cached, as :func:`_load` caches networks), its

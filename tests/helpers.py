@@ -355,3 +355,20 @@ def check_shipped_small_network(path, load, recipe: dict, monkeypatch) -> dict:
     assert int(rows[-1]["step"]) == info["recipe"]["steps"]               # the run's last step, no choice
     assert float(rows[-1]["seconds"]) < 60 * 60                            # within an hour of steps
     return {**info, "rows": rows}
+
+
+def bench_script(name: str):
+    """The script ``bench/NAME.py`` as a module, with ``bench/`` on the path while it loads (the scripts
+    import their neighbours: ``tune_classical``, ``_timing``)."""
+    import importlib.util
+    import sys
+
+    bench = str(ROOT / "bench")
+    sys.path.insert(0, bench)
+    try:
+        spec = importlib.util.spec_from_file_location(f"bench_{name}", ROOT / "bench" / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(bench)
+    return module

@@ -12,6 +12,7 @@ from stereo_edu.data.synthetic import make_pair
 from stereo_edu.nn.network.band import BandNet, load, save
 from stereo_edu.pipeline import best_classical_band
 from stereo_edu.ref.network import band as ref
+from tests.helpers import state
 
 
 def _net(seed=0, width=6, dtype=torch.float64) -> BandNet:
@@ -20,10 +21,6 @@ def _net(seed=0, width=6, dtype=torch.float64) -> BandNet:
     for p in net.parameters():
         torch.nn.init.normal_(p, 0, 0.3)
     return net
-
-
-def _params(net):
-    return {k: v.detach().numpy() for k, v in net.state_dict().items()}
 
 
 def _features(rng, H, W):
@@ -35,14 +32,14 @@ def test_torch_equals_the_numpy_twin_in_float64(shape):
     net = _net()
     x = _features(np.random.default_rng(1), *shape)
     out = net(torch.from_numpy(x)[None])[0].detach().numpy()
-    np.testing.assert_allclose(out, ref.band_net(_params(net), x), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(out, ref.band_net(state(net), x), rtol=1e-12, atol=1e-14)
 
 
 def test_float32_agrees_loosely():
     net = _net(2, dtype=torch.float32)
     x = _features(np.random.default_rng(2), 20, 31).astype(np.float32)
     out = net(torch.from_numpy(x)[None])[0].detach().numpy()
-    np.testing.assert_allclose(out, ref.band_net(_params(net), x), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(out, ref.band_net(state(net), x), rtol=1e-4, atol=1e-5)
 
 
 def test_an_untrained_network_corrects_nothing_and_any_stays_within_its_range():
@@ -103,7 +100,7 @@ def test_bad_inputs_are_named():
     with pytest.raises(ValueError, match="left must be 5x4"):
         ref.features(np.zeros((4, 5)), np.zeros((4, 5), bool), np.zeros((7, 4, 5)), np.zeros((5, 4)))
     with pytest.raises(ValueError, match="features of features"):
-        ref.band_net(_params(_net()), np.zeros((3, 4, 5)))
+        ref.band_net(state(_net()), np.zeros((3, 4, 5)))
     with pytest.raises(ValueError, match=r"x must be \(B, 12, H, W\)"):
         BandNet()(torch.zeros(1, 3, 4, 5))
 

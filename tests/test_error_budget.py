@@ -1,14 +1,13 @@
 """bench/error_budget.py, where the best pipeline's errors lie: its metric's mask, a budget on a
 synthetic pair that adds up to the pipeline's score, and the shipped budget held to the pool search."""
 
-import importlib.util
 import json
 
 import numpy as np
 import pytest
 
 from stereo_edu.data.synthetic import make_pair
-from tests.helpers import ROOT
+from tests.helpers import ROOT, bench_script
 
 BUDGET = ROOT / "data" / "checkpoints" / "error_budget.json"
 SEARCH = ROOT / "data" / "checkpoints" / "sgm_penalties.json"
@@ -16,10 +15,7 @@ SEARCH = ROOT / "data" / "checkpoints" / "sgm_penalties.json"
 
 @pytest.fixture(scope="module")
 def script():
-    spec = importlib.util.spec_from_file_location("error_budget", ROOT / "bench" / "error_budget.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return bench_script("error_budget")
 
 
 def _bins(row: dict) -> float:

@@ -9,6 +9,7 @@ import torch
 from stereo_edu.checks import as_image
 from stereo_edu.nn.network.penalties import SCALE_RANGE, PenaltyNet, load, save
 from stereo_edu.ref.network import penalties as ref
+from tests.helpers import state
 
 
 def _net(seed=0, width=6, dtype=torch.float64) -> PenaltyNet:
@@ -19,23 +20,19 @@ def _net(seed=0, width=6, dtype=torch.float64) -> PenaltyNet:
     return net
 
 
-def _params(net):
-    return {k: v.detach().numpy() for k, v in net.state_dict().items()}
-
-
 @pytest.mark.parametrize("shape", [(16, 32), (17, 23), (9, 5), (1, 1)])
 def test_torch_equals_the_numpy_twin_in_float64(shape):
     net = _net()
     image = as_image(np.random.default_rng(1).integers(0, 256, (*shape, 3)).astype(np.uint8), "image")
     out = net(torch.from_numpy(image.transpose(2, 0, 1).copy()).double()[None])[0].detach().numpy()
-    np.testing.assert_allclose(out, ref.penalties(_params(net), image), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(out, ref.penalties(state(net), image), rtol=1e-12, atol=0)
 
 
 def test_float32_agrees_loosely():
     net = _net(2, dtype=torch.float32)
     image = np.random.default_rng(2).random((20, 31, 3)).astype(np.float32)
     out = net(torch.from_numpy(image.transpose(2, 0, 1).copy())[None])[0].detach().numpy()
-    np.testing.assert_allclose(out, ref.penalties(_params(net), image), rtol=1e-5, atol=0)
+    np.testing.assert_allclose(out, ref.penalties(state(net), image), rtol=1e-5, atol=0)
 
 
 def test_an_untrained_network_leaves_the_hand_tuned_penalties_and_any_stays_within_its_range():
@@ -84,7 +81,7 @@ def test_save_and_load_round_trip_and_refuse_what_is_not_theirs(tmp_path):
 ])
 def test_the_twin_refuses_images_that_are_not_rgb(image, match):
     with pytest.raises(ValueError, match=match):
-        ref.penalties(_params(_net()), image)
+        ref.penalties(state(_net()), image)
 
 
 def test_the_network_refuses_images_that_are_not_rgb_tensors():

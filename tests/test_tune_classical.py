@@ -1,7 +1,6 @@
 """bench/tune_classical.py, the search that chose the presets: its split, its sweeps, a whole run on
 a pool of small pairs, and the presets of the library equal to the choices it wrote."""
 
-import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -13,6 +12,7 @@ from PIL import Image
 import stereo_edu as se
 from stereo_edu.data.io import write_kitti_disp, write_pfm
 from stereo_edu.pipeline import PRESETS
+from tests.helpers import bench_script
 
 ROOT = Path(__file__).resolve().parents[1]
 SEARCH = ROOT / "data" / "presets" / "tune_classical.json"
@@ -20,10 +20,7 @@ SEARCH = ROOT / "data" / "presets" / "tune_classical.json"
 
 @pytest.fixture(scope="module")
 def tune():
-    spec = importlib.util.spec_from_file_location("tune_classical", ROOT / "bench" / "tune_classical.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return bench_script("tune_classical")
 
 
 def test_scene_groups_keep_the_views_of_one_scene_together(tune):

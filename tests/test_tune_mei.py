@@ -1,9 +1,7 @@
 """bench/tune_mei.py, the sweep of Mei et al.'s steps from the chosen presets: its variants, its
 objective, and the presets of the library equal to the choices it wrote."""
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +9,7 @@ import pytest
 
 import stereo_edu as se
 from stereo_edu.pipeline import PRESETS
+from tests.helpers import bench_script
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEP = ROOT / "data" / "presets" / "tune_mei.json"
@@ -18,14 +17,7 @@ SWEEP = ROOT / "data" / "presets" / "tune_mei.json"
 
 @pytest.fixture(scope="module")
 def sweep():
-    sys.path.insert(0, str(ROOT / "bench"))            # it imports tune_classical beside it
-    try:
-        spec = importlib.util.spec_from_file_location("tune_mei", ROOT / "bench" / "tune_mei.py")
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-    finally:
-        sys.path.remove(str(ROOT / "bench"))
-    return module
+    return bench_script("tune_mei")
 
 
 def test_a_variant_trades_the_left_right_check_and_the_fit_its_steps_replace(sweep):
