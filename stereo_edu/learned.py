@@ -182,7 +182,11 @@ def two_stream(left, right, max_disp: int, *, checkpoint=None, device: str = "cp
     return _run("two-stream", left, right, max_disp, checkpoint, DEFAULT_CHECKPOINT, device)
 
 
-@registry.register_matcher("census+two-stream", peak=(15.5, 0), cost="census", measured="resident",
+#: Memory (and that of ``ad-census+two-stream`` and ``best-learned:windows``): the cost, its seven windows,
+#: and one image row of the fused cost at a time; the growth of the peak resident size over the match, on
+#: Motorcycle (500x741, D = 64: 9.4 volumes, 9.9 for ad-census) and the KITTI 2015 frame (375x1242,
+#: D = 192: 8.5), fitted by (volumes, planes) within 8 %, above.
+@registry.register_matcher("census+two-stream", peak=(8.0, 140), cost="census", measured="resident",
                            chapters=("07_evaluation",))
 def census_two_stream(left, right, max_disp: int, *, checkpoint=None, device: str = "cpu") -> np.ndarray:
     """Disparity by the two-stream aggregation learned on top of the census cost.
@@ -222,7 +226,7 @@ def census_two_stream(left, right, max_disp: int, *, checkpoint=None, device: st
                 cost="census")
 
 
-@registry.register_matcher("ad-census+two-stream", peak=(15.5, 0), cost="ad-census", measured="resident")
+@registry.register_matcher("ad-census+two-stream", peak=(8.0, 140), cost="ad-census", measured="resident")
 def ad_census_two_stream(left, right, max_disp: int, *, checkpoint=None, device: str = "cpu") -> np.ndarray:
     """Disparity by the learned choice among classical windows of the AD-Census cost.
 

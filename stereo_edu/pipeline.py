@@ -131,7 +131,7 @@ registry.register_matcher("patchmatch", peak=(0.0, 80), cost="tad-grad-planes", 
 BEST_LEARNED = {"method": "census+two-stream", "params": {"lr_check": True, "speckles": 100, "fill": True}}
 
 
-@registry.register_matcher("best-learned:windows", peak=(15.5, 0), cost="census", measured="resident",
+@registry.register_matcher("best-learned:windows", peak=(8.0, 140), cost="census", measured="resident",
                            lr_checked=True, chapters=("05b_beyond_the_paper",))
 def best_learned_windows(left, right, max_disp: int, *, checkpoint=None, device: str = "cpu") -> np.ndarray:
     """The :data:`BEST_LEARNED` pipeline as one method: ``se.match(..., method="best-learned:windows")``.

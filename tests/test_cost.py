@@ -291,6 +291,22 @@ def test_torch_census_carries_no_gradient(rng):
     assert not cost.requires_grad and cost.dtype == torch.float64
 
 
+@pytest.mark.parametrize("C", [1, 3])
+def test_torch_census_and_ad_census_without_gradient_are_the_compiled_references(rng, C):
+    """float32 images that no gradient is asked of take the compiled references; the torch code they
+    stand in for (images that ask for one) agrees: census to the bit, AD-Census to float32 rounding."""
+    left, right = (_to_torch(im, torch.float32) for im in _batch(rng, torch.float32, C, H=12, W=20))
+    for name, options, atol in (("census", {"radius": 2}, 0), ("ad_census", {"radius": 2}, 1e-6)):
+        fn = getattr(nn_cost, name)
+        fast = fn(left, right, 6, **options)
+        slow = fn(left.clone().requires_grad_(), right, 6, **options)
+        assert fast.dtype == torch.float32 and not fast.requires_grad
+        want = np.stack([getattr(ref_cost, name)(lt, rt, 6, **options) for lt, rt in
+                         zip(*(t.permute(0, 2, 3, 1).numpy() for t in (left, right)), strict=True)])
+        np.testing.assert_array_equal(fast.numpy(), want)
+        np.testing.assert_allclose(slow.detach().numpy(), want, rtol=0, atol=atol)
+
+
 # ---- errors -------------------------------------------------------------------------------------
 
 RADIUS_5x7 = r"radius must be a positive integer smaller than the image \(H, W\) = \(5, 7\), got "

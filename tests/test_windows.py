@@ -9,7 +9,7 @@ import stereo_edu as se
 from stereo_edu.nn import disparity as nn_disparity
 from stereo_edu.nn.network import windows as nn_windows
 from stereo_edu.nn.network.model import ModelConfig, StereoNet, load_checkpoint, save_checkpoint
-from stereo_edu.nn.network.two_stream import GuidanceStream
+from stereo_edu.nn.network.two_stream import GuidanceStream, fuse
 from stereo_edu.ref import disparity as ref_disparity
 from stereo_edu.ref.network import windows as ref_windows
 from stereo_edu.ref.network.model import forward
@@ -56,6 +56,83 @@ def test_inference_by_the_compiled_references_equals_the_torch_twins(rng):
     fast = nn_windows.window_proposals(cost, image, WINDOWS)                 # no gradient asked for
     assert slow.requires_grad and not fast.requires_grad
     torch.testing.assert_close(fast, slow, rtol=0, atol=1e-5)
+
+
+def _quantised(rng, shape):
+    """Float32 costs on a coarse grid of levels: ties at the minimum and next to it are common."""
+    return (rng.integers(0, 5, shape) / 4).astype(np.float32)
+
+
+@pytest.mark.parametrize("D", [1, 2, 3, 9])
+def test_the_one_pass_confidence_equals_the_numpy_reference(rng, D):
+    P = _quantised(rng, (3, D, 6, 11))
+    P[0, :, 0, 0] = [0.0] * D                                    # every hypothesis ties
+    want = ref_windows.confidence(P)
+    assert np.array_equal(ref_windows.confidence_dhw(P), want)                        # compiled, one pass
+    assert np.array_equal(ref_windows.confidence_dhw(list(P)), want)                  # the planes apart
+    torch_loop = nn_windows.confidence(torch.from_numpy(P.astype(np.float64))[None])[0].numpy()
+    np.testing.assert_array_equal(torch_loop.astype(np.float32), want)
+    if D >= 3:
+        assert (want[3:] > 0).any()
+
+
+def test_torch_confidence_of_float32_equals_its_own_loop(rng, monkeypatch):
+    P = torch.from_numpy(_quantised(rng, (2, 4, 7, 6, 9)))
+    fast = nn_windows.confidence(P)                              # the compiled pass
+    monkeypatch.setattr(nn_windows, "available", lambda: False)
+    torch.testing.assert_close(fast, nn_windows.confidence(P), rtol=0, atol=0)
+
+
+def test_the_fused_soft_argmin_equals_the_fused_volume_read_by_the_local_soft_argmin(rng, monkeypatch):
+    G, D, H, W = 4, 9, 7, 12
+    P = rng.random((G, D, H, W)).astype(np.float32)
+    weights = torch.softmax(torch.from_numpy(rng.normal(0, 3, (G, H, W)).astype(np.float32)), dim=0)
+    fused = fuse(torch.from_numpy(P)[None], weights[None], "sum") * torch.tensor(7.5)
+    want = nn_disparity.local_soft_argmin(fused.requires_grad_(), radius=2)[0].detach().numpy()   # torch's
+    got = ref_windows.fuse_soft_argmin(P, weights.numpy(), 7.5, 2)
+    assert got.shape == (H, W) and got.dtype == np.float32 and got.std() > 0.5
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-5)
+    monkeypatch.setattr("stereo_edu.ref.impl.available", lambda: False)                  # the NumPy route
+    np.testing.assert_allclose(ref_windows.fuse_soft_argmin(list(P), weights.numpy(), 7.5, 2), got,
+                               rtol=0, atol=1e-5)
+
+
+def test_a_windows_network_reads_its_disparity_without_the_fused_volume(rng):
+    """Inference on float32 (the compiled passes, no fused volume) is the stages' answer to float32 rounding
+    (the sum over the proposals in another order than torch's reduction may take)."""
+    windows = ("box:0", "box:2", "guided:3", "slant:2:0.5")
+    cfg = ModelConfig(**{**SMALL, "windows": windows}, cost="census", soft_argmin_radius=2)
+    torch.manual_seed(0)
+    net = StereoNet(cfg).eval()
+    with torch.no_grad():
+        net.aggregation.guidance.conv3.weight.mul_(20)
+        net.log_scale.fill_(2.0)
+    left, right = (torch.from_numpy(rng.random((2, 3, 18, 26)).astype(np.float32)) for _ in range(2))
+    assert net.aggregation.infers_by_the_references(left)
+    with torch.no_grad():
+        fast = net(left, right)
+        stages = net(left, right, return_volumes=True)["disp"]
+    assert fast.shape == (2, 18, 26) and stages.std() > 0.5
+    torch.testing.assert_close(fast, stages, rtol=0, atol=1e-5)
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: ref_windows.confidence_dhw(np.zeros((2, 3, 4, 5))), "proposals must be a float32 .* float64"),
+    (lambda: ref_windows.confidence_dhw(np.zeros((3, 4, 5), np.float32)),
+     r"proposals must be a float32 .* shape \(3, 4, 5\)"),
+    (lambda: ref_windows.confidence_dhw([np.zeros((3, 4, 5), np.float32), np.zeros((3, 4, 6), np.float32)]),
+     "of one shape"),
+    (lambda: ref_windows.confidence_dhw([]), "proposals must be"),
+    (lambda: ref_windows.fuse_soft_argmin(np.zeros((2, 3, 4, 5), np.float32), np.zeros((2, 4, 4), np.float32),
+                                          1.0, 2), r"weights must be float32 of shape \(2, 4, 5\)"),
+    (lambda: ref_windows.fuse_soft_argmin(np.zeros((2, 3, 4, 5), np.float32), np.zeros((2, 4, 5)), 1.0, 2),
+     "weights must be float32"),
+    (lambda: ref_windows.fuse_soft_argmin(np.zeros((2, 3, 4, 5), np.float32), np.zeros((2, 4, 5), np.float32),
+                                          1.0, 0), "radius must be an int >= 1"),
+])
+def test_the_compiled_passes_refuse_bad_inputs_by_name(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()
 
 
 def test_chunks_give_the_same_proposals(rng, monkeypatch):

@@ -14,7 +14,9 @@ import torch
 import torch.nn.functional as F
 
 from ..checks import check_max_disp, check_number, check_radius
+from ..ref import cost as ref_cost
 from ..ref.cost import AD_CENSUS_LAMBDAS, INVALID, ad_census_scale, window_offsets
+from ..ref.impl import available
 from .checks import check_pair
 from .network.volume import feature_volume  # the deep pipeline's cost stage, the feature volume
 
@@ -58,6 +60,20 @@ def ad(left: torch.Tensor, right: torch.Tensor, max_disp: int) -> torch.Tensor:
     return torch.stack(slices, dim=1)                            # (B, D, H, W)
 
 
+def _inferring(left: torch.Tensor, right: torch.Tensor) -> bool:
+    """Whether the compiled NumPy references can serve: float32 tensors on the CPU, Numba installed,
+    and no gradient asked of the images (inference, or a training step, whose images need none)."""
+    return (left.device.type == "cpu" and left.dtype == torch.float32 and right.dtype == torch.float32
+            and available() and not (torch.is_grad_enabled() and (left.requires_grad or right.requires_grad)))
+
+
+def _by_the_reference(cost, left: torch.Tensor, right: torch.Tensor, max_disp: int, **params) -> torch.Tensor:
+    """``cost`` (a :mod:`stereo_edu.ref.cost` function) of each pair of the batch, as ``(B, D, H, W)``."""
+    images = [np.ascontiguousarray(t.detach().permute(0, 2, 3, 1).numpy()) for t in (left, right)]
+    volumes = [cost(lt, rt, max_disp, **params) for lt, rt in zip(*images, strict=True)]
+    return torch.from_numpy(np.stack(volumes))
+
+
 def _census_bits(image: torch.Tensor, radius: int) -> torch.Tensor:
     """(B, C, H, W) -> (B, n_bits, H, W) uint8 of 0/1: bit k of offset k, as ``ref.cost.census_transform``."""
     H, W = image.shape[-2:]
@@ -94,7 +110,10 @@ def census(left: torch.Tensor, right: torch.Tensor, max_disp: int, *, radius: in
     ``S(p)`` being ``I(p + o_k) < I(p)`` on the grey image, 0 out of the image.
     torch has no population count, so the bits stay unpacked, one uint8 each,
     and the distance sums their XOR in uint8 (in int32 past 255 bits) rather than
-    summing booleans, which torch widens to int64.
+    summing booleans, which torch widens to int64.  On float32 images on the CPU, where
+    nothing asks for a gradient (this cost carries none anyway), the compiled reference
+    computes it instead, with the bits packed in words and a population count: equal to
+    the bit, and several times faster.
 
     Examples
     --------
@@ -107,6 +126,8 @@ def census(left: torch.Tensor, right: torch.Tensor, max_disp: int, *, radius: in
     H, W = left.shape[-2:]
     max_disp = check_max_disp("max_disp", max_disp, W)
     radius = check_radius("radius", radius, (H, W))
+    if _inferring(left, right):                 # the compiled reference: packed words and a popcount
+        return _by_the_reference(ref_cost.census, left, right, max_disp, radius=radius)
     bits_left, bits_right = _census_bits(left, radius), _census_bits(right, radius)   # (B, n_bits, H, W)
     n_bits = bits_left.shape[1]
     count_dtype = torch.uint8 if n_bits < 256 else torch.int32
@@ -142,7 +163,10 @@ def ad_census(left: torch.Tensor, right: torch.Tensor, max_disp: int, *, radius:
     Notes
     -----
     Twin of :func:`stereo_edu.ref.cost.ad_census` (Mei et al. 2011, Eq. 2), divided by its
-    largest value so that it lies in [0, 1].
+    largest value so that it lies in [0, 1].  On float32 images on the CPU that no gradient
+    is asked of (inference, and the steps of a classical-cost network, whose images need none)
+    the compiled reference computes it, equal to float32 rounding (the tests hold both ways
+    within 1e-6) and an order of magnitude faster on a KITTI frame.
 
     Examples
     --------
@@ -154,6 +178,12 @@ def ad_census(left: torch.Tensor, right: torch.Tensor, max_disp: int, *, radius:
     """
     lambda_census = check_number("lambda_census", lambda_census, 0)     # the reference's checks
     lambda_ad = check_number("lambda_ad", lambda_ad, 0)
+    check_pair(left, right, channels=(1, 3))
+    max_disp = check_max_disp("max_disp", max_disp, left.shape[-1])
+    radius = check_radius("radius", radius, tuple(left.shape[-2:]))
+    if _inferring(left, right):                 # no gradient to carry: the compiled reference
+        return _by_the_reference(ref_cost.ad_census, left, right, max_disp, radius=radius,
+                                 lambda_census=lambda_census, lambda_ad=lambda_ad)
     census_term = census(left, right, max_disp, radius=radius)
     ad_term = ad(left, right, max_disp)
     cost = (1 - torch.exp(-census_term / lambda_census)) + (1 - torch.exp(-ad_term / lambda_ad))

@@ -225,6 +225,11 @@ class StereoNet(nn.Module):
         else:
             raw = self._classical_cost(left, right, max_disp)               # (B, D, H, W) in [0, 1]
             scale = self.log_scale.exp()
+            radius = self.config.soft_argmin_radius
+            if self.config.proposal_stream == "windows" and not return_volumes and radius \
+                    and not self.training and self.aggregation.infers_by_the_references(raw):
+                # Inference: the same windows, sum, scale and soft-argmin, without the fused volume
+                return self.aggregation.disparity(raw, left, scale, radius)
             cost = raw * scale                                               # C0
             if self.config.proposal_stream == "windows":
                 # The windows are linear in C0: filter the unscaled cost, whose confidence does

@@ -15,7 +15,17 @@ import torch
 from torch import nn
 
 from ...checks import describe
-from ...ref.network.windows import GUIDED_EPS, MARGIN_SCALE, WINDOWS, parse_windows, slant_shifts, window_name
+from ...ref.impl import available
+from ...ref.network.windows import (
+    GUIDED_EPS,
+    MARGIN_SCALE,
+    WINDOWS,
+    confidence_dhw,
+    fuse_soft_argmin,
+    parse_windows,
+    slant_shifts,
+    window_name,
+)
 from ..classical.aggregate import box, guided
 from .two_stream import GuidanceStream, check_cost_image, fuse
 
@@ -134,28 +144,35 @@ def _proposals_by_the_references(cost: torch.Tensor, image: torch.Tensor, specs,
     Where nothing needs a gradient the library's classical kernels serve, several times faster
     than torch's pooling.  They agree to float32 rounding (the tests hold them within 1e-5).
     """
+    out = torch.empty(cost.shape[0], len(specs), *cost.shape[1:], dtype=cost.dtype)
+    for b, (c, im) in enumerate(zip(cost, image, strict=True)):
+        for g, plane in enumerate(_planes(c, im, specs, limit)):
+            out[b, g] = torch.from_numpy(plane)
+    return out
+
+
+def _planes(cost: torch.Tensor, image: torch.Tensor, specs, limit: int) -> list[np.ndarray]:
+    """The proposals of one ``cost (D, H, W)``, float32 on the CPU, as G NumPy arrays ``(D, H, W)``, by
+    the compiled classical kernels (``box:0`` is the cost itself, not a copy)."""
     from ...ref.classical.aggregate import box as ref_box
     from ...ref.classical.aggregate import guided as ref_guided
     from ...ref.network.windows import proposals_hwd
 
     costs = cost.numpy()
-    images = image.permute(0, 2, 3, 1).contiguous().numpy()
-    out = torch.empty(cost.shape[0], len(specs), *cost.shape[1:], dtype=cost.dtype)
-    for b in range(cost.shape[0]):
-        for g, (kind, radius, gradient) in enumerate(specs):
-            r = max(1, min(radius, limit))
-            if kind == "box" and radius == 0:
-                out[b, g] = cost[b]
-                continue
-            if kind == "slant":                         # the (H, W, D) kernel: a transpose is cheaper
-                hwd = np.ascontiguousarray(costs[b].transpose(1, 2, 0))
-                plane = proposals_hwd(hwd, images[b], [window_name((kind, radius, gradient))])[0]
-                out[b, g] = torch.from_numpy(plane.transpose(2, 0, 1))
-                continue
-            plane = (ref_box(costs[b], radius=r) if kind == "box"
-                     else ref_guided(costs[b], images[b], radius=r, eps=GUIDED_EPS))
-            out[b, g] = torch.from_numpy(plane)
-    return out
+    guide = image.permute(1, 2, 0).contiguous().numpy()
+    planes = []
+    for kind, radius, gradient in specs:
+        r = max(1, min(radius, limit))
+        if kind == "box" and radius == 0:
+            planes.append(costs)
+        elif kind == "slant":                           # the (H, W, D) kernel: a transpose is cheaper
+            hwd = np.ascontiguousarray(costs.transpose(1, 2, 0))
+            plane = proposals_hwd(hwd, guide, [window_name((kind, radius, gradient))])[0]
+            planes.append(np.ascontiguousarray(plane.transpose(2, 0, 1)))
+        else:
+            planes.append(ref_box(costs, radius=r) if kind == "box"
+                          else ref_guided(costs, guide, radius=r, eps=GUIDED_EPS))
+    return planes
 
 
 def confidence(proposals: torch.Tensor) -> torch.Tensor:
@@ -164,7 +181,8 @@ def confidence(proposals: torch.Tensor) -> torch.Tensor:
     Twin of :func:`stereo_edu.ref.network.windows.confidence`: ``min_d P_g``, then
     ``MARGIN_SCALE * (m2 - m1)`` with ``m2`` the lowest cost at least 2 disparities away from
     the (first) arg-min; 0 where no such disparity exists.  Computed without gradient: the
-    guidance reads them as inputs, as it reads the image.
+    guidance reads them as inputs, as it reads the image.  Float32 proposals on the CPU go through
+    the compiled pass of :func:`stereo_edu.ref.network.windows.confidence_dhw`.
 
     Examples
     --------
@@ -172,6 +190,9 @@ def confidence(proposals: torch.Tensor) -> torch.Tensor:
     tensor([0., 5.])
     """
     with torch.no_grad():
+        if proposals.device.type == "cpu" and proposals.dtype == torch.float32 and available():
+            # one compiled pass a proposal, equal to the loop below (the same float32 operations)
+            return torch.stack([torch.from_numpy(confidence_dhw(p.numpy())) for p in proposals])
         B, G, D, H, W = proposals.shape
         best, margins = [], []
         for g in range(G):                          # one proposal at a time: one volume of scratch
@@ -230,6 +251,32 @@ class WindowStream(nn.Module):
         Gw = self.guidance(image, confidence(P))                               # (B, G, H, W)
         out = fuse(P, Gw, "sum")
         return (out, P, Gw) if return_streams else out
+
+    def infers_by_the_references(self, cost: torch.Tensor) -> bool:
+        """Whether :meth:`disparity` serves ``cost``: no gradient asked for, float32 on the CPU, Numba."""
+        return (not (torch.is_grad_enabled() and cost.requires_grad) and cost.device.type == "cpu"
+                and cost.dtype == torch.float32 and available())
+
+    def disparity(self, cost: torch.Tensor, image: torch.Tensor, scale: torch.Tensor,
+                  radius: int) -> torch.Tensor:
+        """The local soft-argmin (``radius``) of ``scale * forward(cost, image)``, ``(B, H, W)``: inference.
+
+        The proposals, their confidence and the guidance as :meth:`forward` makes them, pair by pair
+        and each proposal its own array (no stacked copy of them); then the weighted sum, the scale
+        and the soft-argmin one image row at a time
+        (:func:`stereo_edu.ref.network.windows.fuse_soft_argmin`), so that the fused volume is never
+        written.  For :meth:`infers_by_the_references` costs; the tests hold it to
+        :meth:`forward` and :func:`stereo_edu.nn.disparity.local_soft_argmin`.
+        """
+        check_cost_image(cost, image)
+        specs, limit = parse_windows(self.windows), min(cost.shape[-2:]) - 1
+        out = []
+        for c, im in zip(cost, image, strict=True):
+            planes = _planes(c, im, specs, limit)                             # G arrays (D, H, W)
+            features = torch.from_numpy(confidence_dhw(planes))[None]        # (1, 2 G, H, W)
+            weights = self.guidance(im[None], features)[0].contiguous().numpy()          # (G, H, W)
+            out.append(torch.from_numpy(fuse_soft_argmin(planes, weights, float(scale), radius)))
+        return torch.stack(out)                                                # (B, H, W)
 
 
 def choice_loss(proposals: torch.Tensor, guidance: torch.Tensor, disp_gt: torch.Tensor,

@@ -272,6 +272,36 @@ def weighted_median(bins, planes, ty, tx, r, spatial, colour_factor, n_bins):
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def local_soft_argmin_row(rows, radius, out):
+    """``out[x]``: the soft-argmin over the ``2 radius + 1`` hypotheses around the first arg-min of
+    column ``x`` of ``rows``, in float64 sums.
+
+    Parameters
+    ----------
+    rows : (D, W) float ndarray
+        One image row's costs, hypotheses first (a view of a (D, H, W) volume, or a scratch row).
+    radius : int
+        Hypotheses on either side of the arg-min.
+    out : (W,) ndarray
+        Written in place.
+    """
+    D, W = rows.shape
+    best = rows[0].copy()
+    arg = np.zeros(W, np.float32)
+    for d in range(1, D):
+        _argmin_step(rows[d], best, arg, d)
+    for x in range(W):
+        centre = int(arg[x])
+        lo, hi = max(centre - radius, 0), min(centre + radius + 1, D)
+        total, moment = 0.0, 0.0
+        for d in range(lo, hi):
+            p = np.exp(np.float64(best[x]) - np.float64(rows[d, x]))            # the largest is exp(0)
+            total += p
+            moment += p * d
+        out[x] = moment / total
+
+
 @numba.njit(cache=True, parallel=True, nogil=True)
 def local_soft_argmin(cost, radius):
     """``(H, W)`` of the cost's dtype: soft-argmin over the ``2 radius + 1`` hypotheses around the
@@ -280,17 +310,5 @@ def local_soft_argmin(cost, radius):
     D, H, W = cost.shape
     out = np.empty((H, W), cost.dtype)
     for y in numba.prange(H):
-        best = cost[0, y].copy()
-        arg = np.zeros(W, np.float32)
-        for d in range(1, D):
-            _argmin_step(cost[d, y], best, arg, d)
-        for x in range(W):
-            centre = int(arg[x])
-            lo, hi = max(centre - radius, 0), min(centre + radius + 1, D)
-            total, moment = 0.0, 0.0
-            for d in range(lo, hi):
-                p = np.exp(np.float64(best[x]) - np.float64(cost[d, y, x]))      # the largest is exp(0)
-                total += p
-                moment += p * d
-            out[y, x] = moment / total
+        local_soft_argmin_row(cost[:, y], radius, out[y])
     return out

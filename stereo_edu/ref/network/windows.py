@@ -29,7 +29,7 @@ from .two_stream import as_rgb, fuse, guidance
 
 __all__ = ["WINDOWS", "GUIDED_EPS", "MARGIN_SCALE", "parse_windows", "window_name", "slant", "slant_shifts",
            "window_proposals", "confidence", "window_stream", "proposals_hwd", "confidence_hwd",
-           "fuse_wta_hwd", "choice_loss"]
+           "fuse_wta_hwd", "confidence_dhw", "fuse_soft_argmin", "choice_loss"]
 
 #: The default proposals: boxes of 3 to 33 pixels and guided filters of 9 x 9 and 19 x 19 (radius 4 and 9).
 #: Chosen by measurement on the census cost of Motorcycle (chapter 05): the best of these per pixel,
@@ -422,6 +422,86 @@ def confidence_hwd(proposals: np.ndarray) -> np.ndarray:
 
         return compiled(proposals, np.float32(MARGIN_SCALE))
     return confidence(np.ascontiguousarray(proposals.transpose(0, 3, 1, 2))).astype(np.float32)
+
+
+def _dhw_proposals(proposals) -> tuple:
+    """``proposals`` as the compiled passes take them: a tuple of G contiguous (D, H, W) float32 arrays
+    of one shape, from a (G, D, H, W) array or a sequence of (D, H, W) ones (refused by name otherwise)."""
+    planes = tuple(proposals) if isinstance(proposals, np.ndarray | list | tuple) else ()
+    ok = (isinstance(proposals, np.ndarray) and proposals.ndim == 4) or not isinstance(proposals, np.ndarray)
+    ok = ok and len(planes) > 0 and all(isinstance(p, np.ndarray) and p.ndim == 3 and p.dtype == np.float32
+                                        and p.shape == planes[0].shape for p in planes)
+    if not ok:
+        raise ValueError(f"proposals must be a float32 (G, D, H, W) array or a sequence of G float32 "
+                         f"(D, H, W) arrays of one shape, got {describe(proposals)}")
+    return tuple(np.ascontiguousarray(p) for p in planes)
+
+
+def confidence_dhw(proposals) -> np.ndarray:
+    """:func:`confidence` of float32 proposals, ``(G, D, H, W)`` or G ``(D, H, W)`` arrays, by one compiled
+    pass over each where Numba is installed (equal to it: the same minima and float32 differences).
+
+    Examples
+    --------
+    >>> confidence_dhw([np.array([3.0, 0.0, 1.0, 2.0, 0.5], np.float32).reshape(5, 1, 1)]).ravel()
+    array([0., 5.], dtype=float32)
+    """
+    from ..impl import available
+
+    planes = _dhw_proposals(proposals)
+    if available():
+        from .._compiled.windows import confidence_dhw as compiled
+
+        return compiled(planes, np.float32(MARGIN_SCALE))
+    return confidence(np.stack(planes))
+
+
+def fuse_soft_argmin(proposals, weights: np.ndarray, scale: float, radius: int) -> np.ndarray:
+    """The local soft-argmin of ``scale`` times the guidance-weighted sum of the proposals.
+
+    What a classical-cost windows network (:func:`stereo_edu.ref.network.model.forward`) computes from
+    its proposals and guidance to its disparity, without writing the fused volume where Numba is
+    installed (a row of it at a time, :func:`stereo_edu.ref._compiled.windows.fuse_soft_argmin_dhw`).
+
+    Parameters
+    ----------
+    proposals : (G, D, H, W) float32 ndarray, or a sequence of G (D, H, W) ones
+    weights : (G, H, W) float32 ndarray
+        The guidance, ``softmax`` over G at each pixel.
+    scale : float
+        The network's cost scale, ``exp(log_scale)``, applied to the sum.
+    radius : int
+        Of :func:`stereo_edu.ref.disparity.local_soft_argmin`.
+
+    Returns
+    -------
+    disp : (H, W) float32 ndarray
+
+    Examples
+    --------
+    >>> P = np.zeros((2, 4, 1, 1), np.float32)
+    >>> P[0, :, 0, 0], P[1, :, 0, 0] = [5, 0, 5, 5], [5, 5, 5, 0]
+    >>> float(fuse_soft_argmin(P, np.array([0.9, 0.1], np.float32).reshape(2, 1, 1), 4.0, 1)[0, 0])
+    1.0...
+    """
+    from ..disparity import check_window_radius, local_soft_argmin
+    from ..impl import available
+
+    planes = _dhw_proposals(proposals)
+    G, (H, W) = len(planes), planes[0].shape[1:]
+    if (not isinstance(weights, np.ndarray) or weights.shape != (G, H, W)
+            or weights.dtype != np.float32):
+        raise ValueError(f"weights must be float32 of shape {(G, H, W)}, got {describe(weights)}")
+    radius = check_window_radius(radius)
+    scale = np.float32(scale)
+    if available():
+        from .._compiled.windows import fuse_soft_argmin_dhw as compiled
+
+        return compiled(planes, np.ascontiguousarray(weights), scale, radius)
+    fused = planes[0] * weights[0]
+    for p, w in zip(planes[1:], weights[1:], strict=True):
+        fused += p * w
+    return local_soft_argmin(fused * scale, radius=radius)
 
 
 def fuse_wta_hwd(proposals: np.ndarray, weights: np.ndarray, fit: str | None = None):
