@@ -27,11 +27,13 @@ from stereo_edu.pipeline import learned_pipeline
 
 ROOT = Path(__file__).resolve().parents[1]
 #: label -> the call on one pair: ``best-learned`` (``best-classical`` and the band network), the learned
-#: windows in the pipeline in place of SGM (``best-learned:windows``) and on SGM's volume, and
-#: ``best-classical`` with learned penalties (``sgm-learned``).
+#: windows in the pipeline in place of SGM (``best-learned:windows``), alone on the census and AD-Census
+#: costs, and on SGM's volume, and ``best-classical`` with learned penalties (``sgm-learned``).
 METHODS = {
     "best-learned": lambda s: se.match(s.left, s.right, s.max_disp, method="best-learned"),
     "best-learned:windows": lambda s: se.match(s.left, s.right, s.max_disp, method="best-learned:windows"),
+    "census+two-stream": lambda s: se.match(s.left, s.right, s.max_disp, method="census+two-stream"),
+    "ad-census+two-stream": lambda s: se.match(s.left, s.right, s.max_disp, method="ad-census+two-stream"),
     "sgm-learned": lambda s: se.match(s.left, s.right, s.max_disp, method="sgm-learned"),
     "sgm+two-stream pipeline": lambda s: learned_pipeline(s.left, s.right, s.max_disp),
     "best-classical": lambda s: se.match(s.left, s.right, s.max_disp, method="best-classical"),

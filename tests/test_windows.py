@@ -374,3 +374,54 @@ def test_the_census_method_runs_a_windows_checkpoint(tmp_path, rng):
     left, right = (rng.integers(0, 256, (20, 30, 3), dtype=np.uint8) for _ in range(2))
     disp = se.match(left, right, 8, method="census+two-stream", checkpoint=path)
     assert disp.shape == (20, 30) and np.isfinite(disp).all()
+
+
+# ---- the speed of the shipped windows (bench/windows_stages.py)
+
+
+def test_the_stage_bench_times_the_stages_the_method_runs():
+    from types import SimpleNamespace
+
+    from stereo_edu.learned import CENSUS_CHECKPOINT
+    from tests.helpers import bench_script
+
+    s = se.load_sample("motorcycle")
+    pair = SimpleNamespace(left=s.left[100:160, 200:300], right=s.right[100:160, 200:300], max_disp=24)
+    seconds, disp = bench_script("windows_stages").stages(load_checkpoint(CENSUS_CHECKPOINT)[0], pair)
+    assert list(seconds) == ["cost", "box:1", "box:2", "box:4", "box:8", "box:16", "guided:4", "guided:9",
+                             "confidence", "guidance", "sum + soft-argmin"]
+    assert all(v > 0 for v in seconds.values())
+    want = se.match(pair.left, pair.right, 24, method="census+two-stream")
+    np.testing.assert_allclose(disp, want, rtol=0, atol=1e-5)
+
+
+def test_the_model_card_gives_the_speed_of_its_json():
+    import json
+
+    from tests.helpers import ROOT
+
+    data = ROOT / "data" / "checkpoints"
+    stages = {(r["pair"], r["stage"]): r for r in json.loads((data / "windows_stages.json").read_text())}
+    bench = {(r["pair"], r["method"]): r for r in json.loads((data / "best_pipelines.json").read_text())}
+    card = (data / "README.md").read_text()
+    start = card.index("**Speed.**", card.index("## `census_windows.pt`"))
+    speed = " ".join(card[start:card.index("\n\n", start)].split())
+    kitti = {k[1]: v["seconds"] for k, v in stages.items() if k[0] == "kitti2015/000046_10"}
+    guided, boxes = kitti["guided:4"] + kitti["guided:9"], sum(kitti[f"box:{r}"] for r in (1, 2, 4, 8, 16))
+    k_method = stages["kitti2015/000046_10", "census+two-stream"]
+    said = (f"takes {k_method['seconds']:.2f} s, {k_method['over_best_classical']:.2f}x `best-classical`'s "
+            f"{kitti['best-classical']:.2f} s: the two colour guided filters {guided:.2f} s between them, "
+            f"the five boxes {boxes:.2f} s, the confidence {kitti['confidence']:.2f} s, the sum and "
+            f"soft-argmin {kitti['sum + soft-argmin']:.2f} s, the guidance stream {kitti['guidance']:.2f} s "
+            f"and the cost {kitti['cost']:.2f} s")
+    assert said in speed
+    others = (("Motorcycle", "MiddEval3 Motorcycle Q it takes"), ("middlebury2001/tsukuba", "Tsukuba"))
+    for pair, words in others:
+        r = stages[pair, "census+two-stream"]
+        assert f"{words} {r['seconds']:.2f} s ({r['over_best_classical']:.2f}x)" in speed, pair
+    assert round(guided / kitti["best-classical"]) == 4 and "guided filters alone take four times" in speed
+    piped = " ".join(card[card.index("### In the best pipeline: `best-learned:windows`"):].split())
+    named = (("kitti2015/000046_10", "the KITTI 2015 frame"), ("Motorcycle", "MiddEval3 Motorcycle Q"))
+    for pair, name in named:
+        r = bench[pair, "best-learned:windows"]
+        assert f"{r['warm_seconds']:.2f} s on {name}, {r['over_best_classical']:.2f}x" in piped, name
