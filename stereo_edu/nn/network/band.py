@@ -19,7 +19,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ...ref.network.band import CHANNELS, RANGE
-from .penalties import read_small_network, write_small_network
+from .model import read_small_network, write_small_network
 
 __all__ = ["BandNet", "BAND_KIND", "save", "load"]
 
@@ -63,7 +63,7 @@ BAND_KIND = "band-net"
 def save(path, net: BandNet, *, recipe: dict, history=None) -> Path:
     """Write ``net`` with its training ``recipe`` (and the text of its ``history`` CSV) to ``path``.
 
-    :func:`stereo_edu.nn.network.penalties.write_small_network` with this module's :data:`BAND_KIND`;
+    :func:`stereo_edu.nn.network.model.write_small_network` with this module's :data:`BAND_KIND`;
     refused (FileExistsError) if ``path`` exists.
 
     Parameters

@@ -47,7 +47,8 @@ from .two_stream import TwoStream
 from .windows import WindowStream
 
 __all__ = ["NETWORK_AGGREGATIONS", "NETWORK_COSTS", "FILTERS", "FORMAT", "ModelConfig", "StereoNet",
-           "kernel_threads", "save_checkpoint", "load_checkpoint"]
+           "kernel_threads", "save_checkpoint", "load_checkpoint", "write_small_network",
+           "read_small_network"]
 
 #: Twin of :data:`stereo_edu.ref.network.model.FILTERS`: the fixed filters of C0, batched.
 FILTERS = {
@@ -312,12 +313,16 @@ def save_checkpoint(path, model: StereoNet, *, optimizer: torch.optim.Optimizer 
         raise ValueError(f"model must be a StereoNet, got {type(model).__name__}")
     if extra is not None and not isinstance(extra, dict):
         raise ValueError(f"extra must be a dict or None, got {type(extra).__name__}")
-    path = Path(path)
     payload = {"format": FORMAT, "config": model.config.to_dict(), "model": model.state_dict()}
     if optimizer is not None:
         payload["optimizer"] = optimizer.state_dict()
     if extra is not None:
         payload["extra"] = extra
+    return _save_atomically(Path(path), payload)
+
+
+def _save_atomically(path: Path, payload: dict) -> Path:
+    """``torch.save(payload)`` into a temporary file beside ``path``, then moved over it."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
@@ -332,8 +337,8 @@ def save_checkpoint(path, model: StereoNet, *, optimizer: torch.optim.Optimizer 
     return path
 
 
-def _read(path: Path, map_location) -> dict:
-    """The checkpoint dict at ``path``, read without unpickling anything but tensors and plain data."""
+def _load_file(path: Path, map_location):
+    """What ``torch.load(path, weights_only=True)`` reads, its refusals said in one line naming ``path``."""
     if not path.exists():
         raise FileNotFoundError(f"checkpoint {path} does not exist")
     if not path.is_file():
@@ -353,6 +358,12 @@ def _read(path: Path, map_location) -> dict:
         if "weights_only" in first:                   # torch's advice to load it unsafely is not ours
             first = "torch's weights-only reader refused it"
         raise ValueError(f"{path} is not a readable checkpoint ({type(err).__name__}: {first})") from err
+    return ckpt
+
+
+def _read(path: Path, map_location) -> dict:
+    """The checkpoint dict at ``path``, read without unpickling anything but tensors and plain data."""
+    ckpt = _load_file(path, map_location)
     if not isinstance(ckpt, dict) or "format" not in ckpt:
         raise ValueError(f"{path} is not a stereo_edu checkpoint: a torch file without a 'format' entry "
                          f"(got {type(ckpt).__name__}; write checkpoints with save_checkpoint)")
@@ -431,3 +442,66 @@ def load_checkpoint(path, *, config: ModelConfig | None = None,
     if isinstance(map_location, str | torch.device):
         model.to(torch.device(map_location))
     return model.eval(), ckpt
+
+
+def write_small_network(path, net: nn.Module, kind: str, *, recipe: dict, history=None) -> Path:
+    """Write a small network of a ``width`` (the penalty and band networks) as a ``kind`` checkpoint.
+
+    A plain dict of tensors, numbers and strings, read back with ``weights_only=True``; written
+    as :func:`save_checkpoint` writes, to a temporary file first and then moved to the name, so that
+    a stop never leaves half a file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to write; refused (FileExistsError) if it exists.  Its folder is made.
+    net : nn.Module
+        The network; it has a ``width``, the one argument that builds it.
+    kind : str
+        What the file holds, which :func:`read_small_network` checks.
+    recipe : dict
+        How it was trained (numbers and strings), kept in the file.
+    history : str or Path, optional
+        A CSV of the run whose text goes into the file.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    path = Path(path)
+    if path.exists():
+        raise FileExistsError(f"{path} exists: give another path or remove it")
+    state = {"kind": kind, "width": net.width, "state_dict": net.state_dict(), "recipe": dict(recipe),
+             "history": Path(history).read_text() if history else ""}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return _save_atomically(path, state)
+
+
+def read_small_network(path, kind: str, build) -> tuple[nn.Module, dict]:
+    """The network of a :func:`write_small_network` file of ``kind``, in eval mode, and the file's entries.
+
+    A missing, truncated or foreign file is refused by name, as :func:`load_checkpoint` refuses it.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    kind : str
+        What it must hold.
+    build : callable
+        ``build(width)`` makes the network that the file's weights go into.
+
+    Returns
+    -------
+    net, info : nn.Module, dict
+        The network, and the file's other entries (its kind, width, recipe and history).
+    """
+    path = Path(path)
+    state = _load_file(path, "cpu")
+    if not isinstance(state, dict) or state.get("kind") != kind:
+        raise ValueError(f"{path} is not a {kind!r} checkpoint of {build.__module__}.save")
+    net = build(state["width"])
+    net.load_state_dict(state["state_dict"])
+    net.eval()
+    return net, {k: v for k, v in state.items() if k != "state_dict"}

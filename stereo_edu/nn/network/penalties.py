@@ -25,9 +25,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..checks import check_image
+from .model import read_small_network, write_small_network
 
-__all__ = ["PenaltyNet", "SCALE_RANGE", "KIND", "save", "load", "write_small_network",
-           "read_small_network"]
+__all__ = ["PenaltyNet", "SCALE_RANGE", "KIND", "save", "load"]
 
 #: The log-factors are ``SCALE_RANGE * tanh(.)``: each penalty moves by at most e^2 either way.
 SCALE_RANGE = 2.0
@@ -70,8 +70,8 @@ KIND = "sgm-penalties"
 def save(path, net: PenaltyNet, *, recipe: dict, history=None) -> Path:
     """Write ``net`` with its training ``recipe`` (and the text of its ``history`` CSV) to ``path``.
 
-    :func:`write_small_network` with this module's :data:`KIND`; refused (FileExistsError) if
-    ``path`` exists.
+    :func:`stereo_edu.nn.network.model.write_small_network` with this module's :data:`KIND`; refused
+    (FileExistsError) if ``path`` exists.
 
     Parameters
     ----------
@@ -95,73 +95,3 @@ def save(path, net: PenaltyNet, *, recipe: dict, history=None) -> Path:
 def load(path) -> tuple[PenaltyNet, dict]:
     """The network of a :func:`save` file, in eval mode, and the file's other entries."""
     return read_small_network(path, KIND, PenaltyNet)
-
-
-def write_small_network(path, net: nn.Module, kind: str, *, recipe: dict, history=None) -> Path:
-    """Write a small network of a ``width`` (the penalty and band networks) as a ``kind`` checkpoint.
-
-    A plain dict of tensors, numbers and strings, read back with ``weights_only=True``; written
-    to a temporary file first and renamed, so that a stop never leaves half a file.
-
-    Parameters
-    ----------
-    path : str or Path
-        The file to write; refused (FileExistsError) if it exists.
-    net : nn.Module
-        The network; it has a ``width``, the one argument that builds it.
-    kind : str
-        What the file holds, which :func:`read_small_network` checks.
-    recipe : dict
-        How it was trained (numbers and strings), kept in the file.
-    history : str or Path, optional
-        A CSV of the run whose text goes into the file.
-
-    Returns
-    -------
-    Path
-        ``path``.
-    """
-    path = Path(path)
-    if path.exists():
-        raise FileExistsError(f"{path} exists: give another path or remove it")
-    state = {"kind": kind, "width": net.width, "state_dict": net.state_dict(), "recipe": dict(recipe),
-             "history": Path(history).read_text() if history else ""}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(state, tmp)
-    tmp.replace(path)
-    return path
-
-
-def read_small_network(path, kind: str, build) -> tuple[nn.Module, dict]:
-    """The network of a :func:`write_small_network` file of ``kind``, in eval mode, and the file's entries.
-
-    A missing, truncated or foreign file is refused by name.
-
-    Parameters
-    ----------
-    path : str or Path
-        The file.
-    kind : str
-        What it must hold.
-    build : callable
-        ``build(width)`` makes the network that the file's weights go into.
-
-    Returns
-    -------
-    net, info : nn.Module, dict
-        The network, and the file's other entries (its kind, width, recipe and history).
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint {path} does not exist")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:                   # a truncated or foreign file: say which
-        raise ValueError(f"{path} is not a readable checkpoint ({type(exc).__name__}: {exc})") from exc
-    if not isinstance(state, dict) or state.get("kind") != kind:
-        raise ValueError(f"{path} is not a {kind!r} checkpoint of {build.__module__}.save")
-    net = build(state["width"])
-    net.load_state_dict(state["state_dict"])
-    net.eval()
-    return net, {k: v for k, v in state.items() if k != "state_dict"}
