@@ -15,11 +15,11 @@ is an error).
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import numpy as np
+from _cli import refuse_existing, write_json
 
 import stereo_edu as se
 from stereo_edu.data.samples import iter_dataset
@@ -51,8 +51,7 @@ def main() -> None:
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--json", type=Path, help="write the rows here (refused if it exists)")
     args = p.parse_args()
-    if args.json and args.json.exists():
-        raise SystemExit(f"{args.json} exists: give another --json path or remove it")
+    refuse_existing(args.json, "--json")
     pairs = [se.load_sample("motorcycle"), *iter_dataset(args.samples)]
     rows, cold = [], {}
     for s in pairs:
@@ -81,9 +80,7 @@ def main() -> None:
                   f"({r['over_best_classical']:.2f}x best-classical)"
                   + ("" if r["cold_seconds"] is None else f"  cold {r['cold_seconds']:.3f} s"), flush=True)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(rows, indent=1) + "\n")
-        print(f"wrote {args.json}")
+        write_json(args.json, rows)
 
 
 if __name__ == "__main__":

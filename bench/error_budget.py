@@ -24,7 +24,6 @@ pipeline's own.  ``--json`` writes every number (refused if the file exists).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -32,6 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from _cli import refuse_existing, write_json  # noqa: E402
 from tune_classical import DATASETS, load_pool  # noqa: E402
 
 import stereo_edu as se  # noqa: E402
@@ -104,11 +104,8 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", type=Path, help="write the budget here (refused if it exists)")
     args = p.parse_args()
-    if args.json and args.json.exists():
-        raise SystemExit(f"{args.json} exists: give another --json path or remove it")
+    refuse_existing(args.json, "--json")
     pool = load_pool(args.pool, args.seed)
-    if not pool:
-        raise SystemExit(f"{args.pool}: no ETH3D, Middlebury 2014 or KITTI pairs")
     report = {"command": f"python bench/error_budget.py --seed {args.seed}", "thresholds": THRESHOLD,
               "split": {d: {k: [n for n, _, _ in v] for k, v in parts.items()} for d, parts in pool.items()}}
     for part in ("tune", "held"):
@@ -126,9 +123,7 @@ def main() -> None:
                       f"wta {mean['wta']:6.2f}  oracle {mean['oracle']:6.2f}  kept wrong {kept}  "
                       f"filled wrong {filled}", flush=True)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(report, indent=1) + "\n")
-        print(f"wrote {args.json}")
+        write_json(args.json, report)
 
 
 if __name__ == "__main__":

@@ -26,7 +26,6 @@ checkpoint of :func:`stereo_edu.nn.network.band.save`.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import sys
 import time
@@ -37,6 +36,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from _cli import training_arguments  # noqa: E402
 from tune_classical import DATASETS, load_pool  # noqa: E402
 
 from stereo_edu.nn.network.band import BandNet, save  # noqa: E402
@@ -86,22 +86,9 @@ def step_loss(net: BandNet, batch: list, seed: int, step: int) -> tuple[torch.Te
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--pool", default="../shared/real-train", type=Path)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=RECIPE["steps"])
-    p.add_argument("--out", default="runs/band", type=Path)
-    p.add_argument("--resume", action="store_true")
-    p.add_argument("--save", type=Path, help="write the final network here (refused if it exists)")
-    args = p.parse_args()
-    if args.save and args.save.exists():
-        raise SystemExit(f"{args.save} exists: give another --save path or remove it")
+    args = training_arguments(__doc__, RECIPE["steps"], "runs/band")
     history = args.out / "history.csv"
-    if history.exists() and not args.resume:
-        raise SystemExit(f"{args.out} holds a run: --resume it or give another --out")
     pool = load_pool(args.pool, args.seed)
-    if not pool:
-        raise SystemExit(f"{args.pool}: no ETH3D, Middlebury 2014 or KITTI pairs")
     torch.manual_seed(args.seed)
     batch = [(DATASETS[d][1], [prepare(s, md) for _, s, md in parts["tune"]]) for d, parts in pool.items()]
     print("prepared", ", ".join(f"{len(pairs)} {metric}" for metric, pairs in batch), flush=True)

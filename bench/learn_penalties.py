@@ -27,7 +27,6 @@ and ``last.pt`` is written; ``--resume`` goes on from it, to the same result as 
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import sys
@@ -39,6 +38,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from _cli import training_arguments  # noqa: E402
 from tune_classical import load_pool  # noqa: E402
 
 from stereo_edu.checks import check_pair  # noqa: E402
@@ -104,22 +104,9 @@ def loss_of(volume: torch.Tensor, gt: torch.Tensor, log_tau: torch.Tensor, kept:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--pool", default="../shared/real-train", type=Path)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=RECIPE["steps"])
-    p.add_argument("--out", default="runs/penalties", type=Path)
-    p.add_argument("--resume", action="store_true")
-    p.add_argument("--save", type=Path, help="write the final network here (refused if it exists)")
-    args = p.parse_args()
-    if args.save and args.save.exists():
-        raise SystemExit(f"{args.save} exists: give another --save path or remove it")
+    args = training_arguments(__doc__, RECIPE["steps"], "runs/penalties")
     history = args.out / "history.csv"
-    if history.exists() and not args.resume:
-        raise SystemExit(f"{args.out} holds a run: --resume it or give another --out")
     pool = load_pool(args.pool, args.seed)
-    if not pool:
-        raise SystemExit(f"{args.pool}: no ETH3D, Middlebury 2014 or KITTI pairs")
     t0 = time.perf_counter()
     data = {name: [prepare(s, md) for _, s, md in parts["tune"]] for name, parts in pool.items()}
     print(f"prepared {sum(map(len, data.values()))} pairs in {time.perf_counter() - t0:.0f} s", flush=True)

@@ -15,10 +15,10 @@ and with the subpixel step on and off.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
+from _cli import refuse_existing, write_json
 
 import stereo_edu as se
 from stereo_edu.pipeline import BEST_CLASSICAL, refine, select
@@ -65,8 +65,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--json", type=Path, help="write the rows here (refused if it exists)")
     args = p.parse_args()
-    if args.json and args.json.exists():
-        raise SystemExit(f"{args.json} exists: give another --json path or remove it")
+    refuse_existing(args.json, "--json")
     s = se.load_sample(SAMPLE)
     regions = se.metrics.sample_regions(s)
     volume, disp_left, disp_right = volume_and_views(s)
@@ -88,9 +87,7 @@ def main() -> None:
         rows.append(row)
         print(f"{label:48s} {row['nonocc']:7.2f} {row['all']:7.2f} {row['disc']:7.2f}", flush=True)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"sample": SAMPLE, "rows": rows}, indent=1) + "\n")
-        print(f"wrote {args.json}")
+        write_json(args.json, {"sample": SAMPLE, "rows": rows})
 
 
 if __name__ == "__main__":

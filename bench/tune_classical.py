@@ -36,6 +36,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _cli import refuse_existing
 
 import stereo_edu as se
 from stereo_edu.data.samples import dataset_pairs
@@ -67,7 +68,8 @@ def split(names: list[str], seed: int) -> tuple[list[str], list[str]]:
 
 
 def load_pool(pool: Path, seed: int) -> dict[str, dict[str, list]]:
-    """``{dataset: {"tune": [...], "held": [...]}}`` of ``(name, sample, max_disp)``."""
+    """``{dataset: {"tune": [...], "held": [...]}}`` of ``(name, sample, max_disp)``; stops (SystemExit)
+    where ``pool`` holds none of the datasets."""
     out = {}
     for dataset, (folders, _, max_disp) in DATASETS.items():
         pairs = [pair for f in folders if (pool / f).is_dir() for pair in dataset_pairs(pool / f)]
@@ -79,6 +81,8 @@ def load_pool(pool: Path, seed: int) -> dict[str, dict[str, list]]:
             s = load()
             loaded[name] = (Path(name).name if "kitti" not in name else s.name, s, max_disp or s.max_disp)
         out[dataset] = {"tune": [loaded[n] for n in tune], "held": [loaded[n] for n in held]}
+    if not out:
+        raise SystemExit(f"{pool}: no ETH3D, Middlebury 2014 or KITTI pairs")
     return out
 
 
@@ -249,11 +253,8 @@ def main() -> None:
     p.add_argument("--skip-alternatives", action="store_true", help="no cross, guided, bilateral (minutes)")
     p.add_argument("--json", type=Path, help="write the search and its choices here (refused if it exists)")
     args = p.parse_args()
-    if args.json and args.json.exists():
-        raise SystemExit(f"{args.json} exists: give another --json path or remove it")
+    refuse_existing(args.json, "--json")
     pool = load_pool(args.pool, args.seed)
-    if not pool:
-        raise SystemExit(f"{args.pool}: no ETH3D, Middlebury 2014 or KITTI pairs")
     for d, parts in pool.items():
         print(f"{d}: tune {[n for n, _, _ in parts['tune']]}\n{' ' * len(d)}  held back "
               f"{[n for n, _, _ in parts['held']]}")

@@ -28,7 +28,6 @@ pixel by the network in FILE, :func:`stereo_edu.pipeline.sgm_learned`), which
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 import time
@@ -38,6 +37,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from _cli import refuse_existing, write_json  # noqa: E402
 from tune_classical import DATASETS, SGBM, load_pool, ratios, run  # noqa: E402
 
 import stereo_edu as se  # noqa: E402
@@ -116,11 +116,8 @@ def main() -> None:
     p.add_argument("--band", type=Path, help="score best-learned with this band network instead")
     p.add_argument("--json", type=Path, help="write the scores here (refused if it exists)")
     args = p.parse_args()
-    if args.json and args.json.exists():
-        raise SystemExit(f"{args.json} exists: give another --json path or remove it")
+    refuse_existing(args.json, "--json")
     pool = load_pool(args.pool, args.seed)
-    if not pool:
-        raise SystemExit(f"{args.pool}: no ETH3D, Middlebury 2014 or KITTI pairs")
     split = {d: {k: [n for n, _, _ in v] for k, v in parts.items()} for d, parts in pool.items()}
     given = [(flag, v) for flag, v in (("--checkpoint", args.checkpoint), ("--penalties", args.penalties),
                                        ("--band", args.band)) if v is not None]
@@ -155,9 +152,7 @@ def main() -> None:
             print(f"  {m:15s} " + " ".join(f"{d} {v['scores'][d][DATASETS[d][1]]:.2f} ({v['ratio'][d]:.3f})"
                                            for d in v["scores"]), flush=True)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(report, indent=1) + "\n")
-        print(f"wrote {args.json}")
+        write_json(args.json, report)
 
 
 if __name__ == "__main__":

@@ -34,6 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from _cli import refuse_existing  # noqa: E402
 from tune_classical import DATASETS, SGBM, load_pool, ratios, score, time_ratios  # noqa: E402
 
 from stereo_edu.pipeline import PRESETS  # noqa: E402
@@ -119,11 +120,8 @@ def main() -> None:
                    help="an earlier sweep's JSON (same pool and seed) to take scores from")
     p.add_argument("--json", type=Path, help="write every score here (refused if it exists)")
     args = p.parse_args()
-    if args.json and args.json.exists():
-        raise SystemExit(f"{args.json} exists: give another --json path or remove it")
+    refuse_existing(args.json, "--json")
     pool = load_pool(args.pool, args.seed)
-    if not pool:
-        raise SystemExit(f"{args.pool}: no ETH3D, Middlebury 2014 or KITTI pairs")
     old = json.loads(args.reuse.read_text()) if args.reuse else None
     if old and old["seed"] != args.seed:
         raise SystemExit(f"--reuse {args.reuse}: its seed is {old['seed']}, not {args.seed}")

@@ -15,12 +15,12 @@ are those the method runs, and their answer is checked equal to the method's.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
+from _cli import refuse_existing, write_json
 
 import stereo_edu as se
 from stereo_edu.checks import check_pair
@@ -75,8 +75,7 @@ def main() -> None:
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--json", type=Path, help="write the rows here (refused if it exists)")
     args = p.parse_args()
-    if args.json and args.json.exists():
-        raise SystemExit(f"{args.json} exists: give another --json path or remove it")
+    refuse_existing(args.json, "--json")
     model = load_checkpoint(CENSUS_CHECKPOINT)[0].eval()
     rows = []
     for s in [se.load_sample("motorcycle"), *iter_dataset(args.samples)]:
@@ -104,9 +103,7 @@ def main() -> None:
             print(f"{s.name:24s} {name:20s} {r['seconds']:7.3f} s  "
                   f"({r['over_best_classical']:5.2f}x best-classical)", flush=True)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(rows, indent=1) + "\n")
-        print(f"wrote {args.json}")
+        write_json(args.json, rows)
 
 
 if __name__ == "__main__":
