@@ -313,6 +313,20 @@ def method_row_problems(row) -> list[str]:
     return problems
 
 
+def check_pool_search_scores(report: dict) -> None:
+    """A pool search's JSON (``bench/tune_learned.py``) holds to itself: on each part, for each method,
+    every dataset's score is the mean of its pairs' and its ratio that score over SGBM + fill's."""
+    import pytest
+
+    for part in ("tune", "held"):
+        for method in ("learned", "best-classical", "sgbm-fill"):
+            for dataset, scores in report[part][method]["scores"].items():
+                metric = next(k for k in scores if k not in ("seconds", "per_pair"))
+                assert scores[metric] == pytest.approx(np.mean(scores["per_pair"]))
+                base = report[part]["sgbm-fill"]["scores"][dataset][metric]
+                assert report[part][method]["ratio"][dataset] == pytest.approx(scores[metric] / base)
+
+
 def card_score_rows(heading: str, scores: dict, learned: str) -> int:
     """Check the score table of the model card under ``heading`` (data/checkpoints/README.md) against the
     pool search's JSON ``scores``: each row of ``learned`` (its "learned" entry) or `best-classical`, on the

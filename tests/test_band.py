@@ -12,7 +12,7 @@ from stereo_edu.data.synthetic import make_pair
 from stereo_edu.nn.network.band import BandNet, load, save
 from stereo_edu.pipeline import best_classical_band
 from stereo_edu.ref.network import band as ref
-from tests.helpers import state
+from tests.helpers import check_pool_search_scores, state
 
 
 def _net(seed=0, width=6, dtype=torch.float64) -> BandNet:
@@ -206,13 +206,7 @@ def test_the_pool_search_scores_the_shipped_network_by_its_recipe():
     assert report["command"] == "python bench/tune_learned.py --band data/checkpoints/band.pt"
     assert report["recipe"] == json_round_trip(load(path)[1]["recipe"])
     assert report["split"] == _json("sgm_penalties.json")["split"]        # the split of every pool search
-    for part in ("tune", "held"):
-        for method in ("learned", "best-classical", "sgbm-fill"):
-            for dataset, scores in report[part][method]["scores"].items():
-                metric = next(k for k in scores if k not in ("seconds", "per_pair"))
-                assert scores[metric] == pytest.approx(np.mean(scores["per_pair"]))
-                base = report[part]["sgbm-fill"]["scores"][dataset][metric]
-                assert report[part][method]["ratio"][dataset] == pytest.approx(scores[metric] / base)
+    check_pool_search_scores(report)
     held = report["held"]
     ratios = held["learned"]["ratio"]
     assert all(ratios[d] < held["best-classical"]["ratio"][d] for d in ("eth3d", "middlebury", "kitti"))

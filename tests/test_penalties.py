@@ -9,7 +9,7 @@ import torch
 from stereo_edu.checks import as_image
 from stereo_edu.nn.network.penalties import SCALE_RANGE, PenaltyNet, load, save
 from stereo_edu.ref.network import penalties as ref
-from tests.helpers import state
+from tests.helpers import check_pool_search_scores, state
 
 
 def _net(seed=0, width=6, dtype=torch.float64) -> PenaltyNet:
@@ -135,13 +135,7 @@ def test_the_pool_search_scores_the_shipped_network_by_its_recipe():
     report = json.loads((ROOT / "data" / "checkpoints" / "sgm_penalties.json").read_text())
     assert report["command"] == "python bench/tune_learned.py --penalties data/checkpoints/sgm_penalties.pt"
     assert report["recipe"] == json.loads(json.dumps(load(path)[1]["recipe"]))
-    for part in ("tune", "held"):
-        for method in ("learned", "best-classical", "sgbm-fill"):
-            for dataset, scores in report[part][method]["scores"].items():
-                metric = next(k for k in scores if k not in ("seconds", "per_pair"))
-                assert scores[metric] == pytest.approx(np.mean(scores["per_pair"]))
-                base = report[part]["sgbm-fill"]["scores"][dataset][metric]
-                assert report[part][method]["ratio"][dataset] == pytest.approx(scores[metric] / base)
+    check_pool_search_scores(report)
 
 
 def test_a_held_back_score_of_the_pool_search_is_recomputed_where_the_pool_is_present():
