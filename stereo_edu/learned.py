@@ -374,11 +374,17 @@ def sgm_two_stream(left, right, max_disp: int, *, checkpoint=None) -> np.ndarray
 
 
 @functools.lru_cache(maxsize=8)
-def _penalty_net(path: str, mtime: float):
-    """The penalty network of a file version, in eval mode (cached, as :func:`_load` caches networks)."""
-    from .nn.network.penalties import load
+def _small_net(kind: str, path: str, mtime: float):
+    """The small network of a file version, ``kind`` ``"penalties"`` or ``"band"``, in eval mode (cached, as
+    :func:`_load` caches networks).  The band network's weights are laid out channels-last: on a CPU its
+    full-resolution convolutions then run about twice as fast."""
+    import torch
 
-    return load(path)[0]
+    from .nn.network import band, penalties
+
+    if kind == "band":
+        return band.load(path)[0].to(memory_format=torch.channels_last)
+    return penalties.load(path)[0]
 
 
 def penalty_maps(left, *, checkpoint=None) -> tuple[np.ndarray, np.ndarray]:
@@ -404,7 +410,7 @@ def penalty_maps(left, *, checkpoint=None) -> tuple[np.ndarray, np.ndarray]:
     from .ref.classical.fused import PIPELINE_SGM
 
     path = _checkpoint_path("sgm-learned", checkpoint, PENALTIES_CHECKPOINT)
-    net = _penalty_net(str(path), path.stat().st_mtime)
+    net = _small_net("penalties", str(path), path.stat().st_mtime)
     shape = np.shape(left)
     if len(shape) != 3 or shape[2] != 3:
         raise ValueError(f"the penalty network needs an RGB left image (H, W, 3), got shape {shape}")
@@ -412,17 +418,6 @@ def penalty_maps(left, *, checkpoint=None) -> tuple[np.ndarray, np.ndarray]:
     with kernel_threads(), torch.no_grad():
         factors = net(image)[0].double().numpy()
     return PIPELINE_SGM["p1"] * factors[0], PIPELINE_SGM["p2"] * factors[1]
-
-
-@functools.lru_cache(maxsize=8)
-def _band_net(path: str, mtime: float):
-    """The band network of a file version, in eval mode (cached, as :func:`_load` caches networks), its
-    weights laid out channels-last: on a CPU the convolutions then run about twice as fast."""
-    import torch
-
-    from .nn.network.band import load
-
-    return load(path)[0].to(memory_format=torch.channels_last)
 
 
 def band_correction(features, *, checkpoint=None) -> np.ndarray:
@@ -445,7 +440,7 @@ def band_correction(features, *, checkpoint=None) -> np.ndarray:
     from .nn.network.model import kernel_threads
 
     path = _checkpoint_path("best-learned", checkpoint, BAND_CHECKPOINT)
-    net = _band_net(str(path), path.stat().st_mtime)
+    net = _small_net("band", str(path), path.stat().st_mtime)
     x = torch.from_numpy(np.ascontiguousarray(features, dtype=np.float32))[None]
     with kernel_threads(), torch.inference_mode():
         return np.ascontiguousarray(net(x.contiguous(memory_format=torch.channels_last))[0].numpy())
